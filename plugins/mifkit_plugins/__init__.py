@@ -1,0 +1,1 @@
+"""Built-in mifkit stages, registered through the `mifkit` entry-point group like any third-party plugin."""
