@@ -1,0 +1,284 @@
+"""The stage interfaces: the architecture of mifkit.
+
+A tracker is one stage per kind, run frame by frame by `mifkit.runner`. The runner owns the frame
+loop and the track store; a stage sees only the small typed values defined here and the per-track
+columns it created itself. Boxes are always float64 `x1, y1, x2, y2` (top-left, bottom-right) in
+full-resolution pixels. Every method is vectorised over tracks / detections / candidate pairs.
+
+Kinds, in the order the runner calls them each frame:
+  camera      -> 2x3 warp previous frame -> current frame (only when the motion stage uses it)
+  motion      -> predict every track, distances for candidate pairs, update matched tracks
+  blocking    -> candidate (track, detection) pairs; everything else is an impossible match
+  reid        -> one embedding (and visibility) per detection
+  appearance  -> per-track feature history, appearance distance for candidate pairs
+  association -> combine the distances, solve the assignment over the candidate graph
+  lifecycle   -> birth, death, which tracks are reported, post-processing of the result
+See docs/architecture.md for the full contract.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, ClassVar
+
+import numpy as np
+
+from mifkit.params import NoParams
+
+TrackColumns = dict[str, np.ndarray]
+"""A stage's per-track state: named arrays whose first axis is the track row.
+
+The runner appends rows for new tracks and drops rows of dead tracks, in every stage's columns at
+once; a stage may replace or mutate its own arrays but must keep the first axis equal to T."""
+
+KINDS = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle")
+
+
+@dataclass(frozen=True)
+class SequenceInfo:
+    """What a stage may know about the sequence being tracked."""
+
+    name: str
+    frame_rate: float
+    length: int
+    width: int
+    height: int
+    image_dir: Path | None = None
+    image_ext: str = ".jpg"
+    detector: str | None = None
+
+    @property
+    def has_images(self) -> bool:
+        return self.image_dir is not None
+
+
+@dataclass
+class Detections:
+    """The detections of one frame after preprocessing (score threshold, NMS)."""
+
+    boxes: np.ndarray  # (D, 4) float64 x1, y1, x2, y2
+    scores: np.ndarray  # (D,) float64
+
+    def __len__(self) -> int:
+        return self.boxes.shape[0]
+
+
+@dataclass
+class Embeddings:
+    """Appearance of each detection of a frame, from a `reid` stage."""
+
+    features: np.ndarray  # (D, C) float32, L2-normalised
+    visibility: np.ndarray | None = None  # (D,) float32 in [0, 1], or None if the model has no such branch
+
+
+@dataclass
+class TrackView:
+    """Read-only view of the runner's core track columns (one row per live track)."""
+
+    ids: np.ndarray  # (T,) int64 track identities as written to results
+    hits: np.ndarray  # (T,) int64 number of frames with a matched detection
+    age: np.ndarray  # (T,) int64 frames since birth
+    time_since_update: np.ndarray  # (T,) int64 frames since the last match (0 = matched this frame)
+    start_frame: np.ndarray  # (T,) int64
+
+    def __len__(self) -> int:
+        return self.ids.shape[0]
+
+
+@dataclass
+class Candidates:
+    """Sparse candidate graph between tracks and detections, sorted by (track, detection)."""
+
+    track_idx: np.ndarray  # (P,) intp
+    det_idx: np.ndarray  # (P,) intp
+    n_tracks: int
+    n_dets: int
+
+    def __len__(self) -> int:
+        return self.track_idx.shape[0]
+
+    @classmethod
+    def dense(cls, n_tracks: int, n_dets: int) -> "Candidates":
+        t, d = np.divmod(np.arange(n_tracks * n_dets, dtype=np.intp), max(n_dets, 1))
+        return cls(t, d, n_tracks, n_dets)
+
+
+@dataclass
+class Matches:
+    track_idx: np.ndarray  # (M,) intp rows of the track store
+    det_idx: np.ndarray  # (M,) intp rows of the frame's detections
+
+
+@dataclass
+class AssociationInput:
+    """Everything an association stage may use; distances are per candidate pair."""
+
+    frame: int
+    tracks: TrackView
+    track_boxes: np.ndarray  # (T, 4) predicted boxes
+    detections: Detections
+    candidates: Candidates
+    motion_distance: np.ndarray | None  # (P,) e.g. squared Mahalanobis; None if the motion stage has none
+    motion_dof: int  # degrees of freedom of motion_distance, for chi-square gating
+    appearance_distance: np.ndarray | None  # (P,) in [0, 2] (cosine), None without appearance
+
+
+class Frame:
+    """One frame as a stage sees it. Images are decoded lazily, only when a stage asks."""
+
+    __slots__ = ("index", "sequence", "camera_warp", "_loader", "_image")
+
+    def __init__(self, index: int, sequence: SequenceInfo, loader: Callable[[int], np.ndarray] | None) -> None:
+        self.index = index
+        self.sequence = sequence
+        self.camera_warp: np.ndarray | None = None  # (2, 3) previous -> current, set by the runner
+        self._loader = loader
+        self._image: np.ndarray | None = None
+
+    def image(self) -> np.ndarray:
+        """BGR uint8 image of this frame (decoded on first use, then cached)."""
+        if self._image is None:
+            if self._loader is None:
+                from mifkit.errors import MifkitError
+
+                raise MifkitError(f"sequence '{self.sequence.name}' has no images, but a stage needs them")
+            self._image = self._loader(self.index)
+        return self._image
+
+
+class Stage:
+    """Base of all stages. Subclasses set `kind` (via the kind base class), `name` and `Params`.
+
+    A stage instance lives for one sequence: the runner builds a fresh one per sequence, so state
+    never leaks between sequences. Heavy shared resources (model weights) belong in a module-level
+    cache, not in the instance.
+    """
+
+    kind: ClassVar[str] = ""
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+    needs_images: ClassVar[bool] = False
+    active: ClassVar[bool] = True  # False for the `none` stages: the runner skips their calls
+
+    def __init__(self, params: Any, sequence: SequenceInfo) -> None:
+        self.params = params
+        self.sequence = sequence
+
+    def stats(self) -> dict[str, float | int]:
+        """Counters worth reporting after a run (e.g. ECC non-convergences)."""
+        return {}
+
+    @classmethod
+    def summary(cls) -> str:
+        doc = (cls.__doc__ or "").strip().splitlines()
+        return doc[0] if doc else ""
+
+
+class CameraStage(Stage):
+    kind = "camera"
+
+    def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
+        """2x3 warp mapping a pixel of the previous frame to `frame` (identity for the first)."""
+        raise NotImplementedError
+
+
+class MotionStage(Stage):
+    kind = "motion"
+    uses_camera_motion: ClassVar[bool] = False
+    distance_dof: ClassVar[int] = 4
+
+    def init_state(self, boxes: np.ndarray, frame: Frame) -> TrackColumns:
+        """Columns for new tracks started from `boxes` (K, 4)."""
+        raise NotImplementedError
+
+    def predict(self, state: TrackColumns, frame: Frame) -> None:
+        """Advance every track to `frame`; `frame.camera_warp` is set when `uses_camera_motion`."""
+        raise NotImplementedError
+
+    def boxes(self, state: TrackColumns) -> np.ndarray:
+        """(T, 4) current box estimate of every track."""
+        raise NotImplementedError
+
+    def distance(self, state: TrackColumns, candidates: Candidates, detections: Detections) -> np.ndarray | None:
+        """(P,) motion distance of each candidate pair, or None if the model has none (IoU only)."""
+        return None
+
+    def update(self, state: TrackColumns, rows: np.ndarray, boxes: np.ndarray, frame: Frame) -> None:
+        """Correct the matched tracks `rows` (M,) with their detections `boxes` (M, 4)."""
+        raise NotImplementedError
+
+
+class BlockingStage(Stage):
+    kind = "blocking"
+
+    def candidates(self, track_boxes: np.ndarray, detections: Detections, frame: Frame) -> Candidates:
+        raise NotImplementedError
+
+
+class ReIDStage(Stage):
+    kind = "reid"
+    needs_images = True
+
+    def embed(self, frame: Frame, detections: Detections) -> Embeddings:
+        raise NotImplementedError
+
+
+class AppearanceStage(Stage):
+    kind = "appearance"
+
+    def init_state(self, embeddings: Embeddings, det_idx: np.ndarray, detections: Detections,
+                   frame: Frame) -> TrackColumns:
+        """Columns for new tracks born from detections `det_idx` (K,)."""
+        raise NotImplementedError
+
+    def update(self, state: TrackColumns, rows: np.ndarray, embeddings: Embeddings, det_idx: np.ndarray,
+               detections: Detections, frame: Frame) -> None:
+        raise NotImplementedError
+
+    def distance(self, state: TrackColumns, candidates: Candidates, embeddings: Embeddings,
+                 detections: Detections, frame: Frame) -> np.ndarray:
+        """(P,) appearance distance of each candidate pair."""
+        raise NotImplementedError
+
+
+class AssociationStage(Stage):
+    kind = "association"
+
+    def associate(self, problem: AssociationInput) -> Matches:
+        raise NotImplementedError
+
+
+class LifecycleStage(Stage):
+    kind = "lifecycle"
+
+    def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
+        """Which unmatched detections (indices into the frame) start new tracks."""
+        raise NotImplementedError
+
+    def report(self, tracks: TrackView, frame: Frame) -> np.ndarray:
+        """(T,) bool: tracks that write a result row for this frame."""
+        raise NotImplementedError
+
+    def keep(self, tracks: TrackView, frame: Frame) -> np.ndarray:
+        """(T,) bool: tracks that survive into the next frame."""
+        raise NotImplementedError
+
+    def output_boxes(self) -> str:
+        """'state' (the motion estimate after update) or 'detection' (the matched box)."""
+        return "state"
+
+    def finalize(self, rows: np.ndarray) -> np.ndarray:
+        """Post-process the whole sequence's result rows (R, 7): frame, id, x1, y1, x2, y2, score."""
+        return rows
+
+
+KIND_BASES: dict[str, type[Stage]] = {
+    "camera": CameraStage,
+    "motion": MotionStage,
+    "blocking": BlockingStage,
+    "reid": ReIDStage,
+    "appearance": AppearanceStage,
+    "association": AssociationStage,
+    "lifecycle": LifecycleStage,
+}
