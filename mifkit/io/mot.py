@@ -1,0 +1,220 @@
+"""MOTChallenge sequence folders: seqinfo.ini, det/det.txt, gt/gt.txt, img1/, and result files."""
+
+from __future__ import annotations
+
+import configparser
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from mifkit.errors import MifkitError
+from mifkit.io.atomic import atomic_write_text
+from mifkit.stages import SequenceInfo
+
+DETECTOR_SUFFIX = re.compile(r"-(DPM|FRCNN|SDP)$")
+
+
+def find_sequences(path: str | Path) -> list[Path]:
+    """`path` is one sequence folder (with seqinfo.ini or det/) or a folder of them; sorted by name."""
+    path = Path(path)
+    if not path.is_dir():
+        raise MifkitError("expected a sequence folder or a folder of sequences", file=path)
+    if (path / "seqinfo.ini").is_file() or (path / "det").is_dir():
+        return [path]
+    seqs = sorted(p for p in path.iterdir() if p.is_dir() and ((p / "seqinfo.ini").is_file() or (p / "det").is_dir()))
+    if not seqs:
+        raise MifkitError("no sequences found: expected sub-folders with seqinfo.ini and det/det.txt", file=path)
+    return seqs
+
+
+def read_seqinfo(seq_dir: Path) -> SequenceInfo:
+    ini = seq_dir / "seqinfo.ini"
+    if not ini.is_file():
+        raise MifkitError("missing seqinfo.ini (expected [Sequence] with name, frameRate, seqLength, imWidth, "
+                          "imHeight)", file=ini)
+    parser = configparser.ConfigParser(interpolation=None)
+    try:
+        parser.read(ini, encoding="utf-8")
+    except configparser.Error as err:
+        raise MifkitError(f"not a valid ini file: {err.__class__.__name__}", file=ini) from None
+    if "Sequence" not in parser:
+        raise MifkitError("missing [Sequence] section", file=ini)
+    sec = parser["Sequence"]
+
+    def number(key: str, kind: type) -> float | int:
+        if key not in sec:
+            raise MifkitError("missing key", file=ini, key=key)
+        try:
+            value = kind(float(sec[key])) if kind is int else float(sec[key])
+        except ValueError:
+            raise MifkitError(f"expected a number, got {sec[key]!r}", file=ini, key=key) from None
+        if not math.isfinite(value) or value <= 0:
+            raise MifkitError(f"expected a positive number, got {sec[key]!r}", file=ini, key=key)
+        return value
+
+    name = sec.get("name", seq_dir.name)
+    im_dir = seq_dir / sec.get("imDir", "img1")
+    im_ext = sec.get("imExt", ".jpg")
+    has_images = im_dir.is_dir() and any(im_dir.glob(f"*{im_ext}"))
+    m = DETECTOR_SUFFIX.search(name)
+    return SequenceInfo(
+        name=name,
+        frame_rate=float(number("frameRate", float)),
+        length=int(number("seqLength", int)),
+        width=int(number("imWidth", int)),
+        height=int(number("imHeight", int)),
+        image_dir=im_dir if has_images else None,
+        image_ext=im_ext,
+        detector=m.group(1) if m else None,
+    )
+
+
+@dataclass
+class DetectionTable:
+    """All detections of a sequence, sorted by (frame, original row); boxes x1, y1, x2, y2."""
+
+    frames: np.ndarray  # (R,) int64
+    boxes: np.ndarray  # (R, 4) float64
+    scores: np.ndarray  # (R,) float64
+
+    def __len__(self) -> int:
+        return self.frames.shape[0]
+
+    def select(self, mask: np.ndarray) -> "DetectionTable":
+        return DetectionTable(self.frames[mask], self.boxes[mask], self.scores[mask])
+
+
+def _parse_rows(path: Path, min_cols: int, what: str) -> np.ndarray:
+    """Parse a comma-separated numeric file strictly; errors name the file and line."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MifkitError(f"missing {what}", file=path) from None
+    except UnicodeDecodeError:
+        raise MifkitError(f"{what} is not a UTF-8 text file", file=path) from None
+    lines = text.splitlines()
+    rows: list[list[float]] = []
+    width = None
+    for lineno, line in enumerate(lines, start=1):
+        line = line.strip()
+        if not line:
+            continue
+        parts = [p.strip() for p in line.replace("\t", ",").split(",")]
+        if parts and parts[-1] == "":
+            parts = parts[:-1]
+        if len(parts) < min_cols:
+            raise MifkitError(f"expected at least {min_cols} comma-separated columns, got {len(parts)}",
+                              file=path, line=lineno)
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            bad = next(p for p in parts if not _is_float(p))
+            raise MifkitError(f"expected a number, got {bad!r}", file=path, line=lineno) from None
+        if width is None:
+            width = len(values)
+        elif len(values) != width:
+            raise MifkitError(f"expected {width} columns like the first row, got {len(values)}",
+                              file=path, line=lineno)
+        if not all(math.isfinite(v) for v in values[:min_cols]):
+            raise MifkitError("NaN or infinite value", file=path, line=lineno)
+        rows.append(values)
+    if not rows:
+        return np.zeros((0, min_cols), dtype=np.float64)
+    return np.asarray(rows, dtype=np.float64)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def read_detections(path: str | Path, seq: SequenceInfo | None = None) -> DetectionTable:
+    """det.txt in its 7- or 10-column form; rows may be unsorted; scores are kept as given (DPM margins)."""
+    path = Path(path)
+    rows = _parse_rows(path, 7, "detection file det/det.txt")
+    frames = rows[:, 0]
+    for check, message in (
+        (frames != np.round(frames), "frame number is not an integer"),
+        (frames < 1, "frame numbers start at 1"),
+        (rows[:, 4] < 0, "negative box width"),
+        (rows[:, 5] < 0, "negative box height"),
+    ):
+        if check.any():
+            raise MifkitError(message, file=path, line=_line_of(path, int(np.argmax(check))))
+    if seq is not None and len(rows) and frames.max() > seq.length:
+        raise MifkitError(f"frame {int(frames.max())} is beyond seqLength {seq.length} of seqinfo.ini",
+                          file=path, line=_line_of(path, int(np.argmax(frames > seq.length))))
+    order = np.argsort(frames, kind="stable")
+    rows = rows[order]
+    boxes = rows[:, 2:6].copy()
+    boxes[:, 2:4] += boxes[:, 0:2]
+    return DetectionTable(rows[:, 0].astype(np.int64), boxes, rows[:, 6].copy())
+
+
+def _line_of(path: Path, data_row: int) -> int:
+    """1-based line number of the data_row-th non-empty line."""
+    count = -1
+    with open(path, encoding="utf-8") as handle:
+        for lineno, line in enumerate(handle, start=1):
+            if line.strip():
+                count += 1
+                if count == data_row:
+                    return lineno
+    return data_row + 1
+
+
+def read_gt(path: str | Path) -> np.ndarray:
+    """gt.txt rows: frame, id, x, y, w, h, consider_flag, class, visibility (9 columns, float64)."""
+    path = Path(path)
+    rows = _parse_rows(path, 6, "ground-truth file gt/gt.txt")
+    if rows.shape[1] < 9:
+        pad = np.full((len(rows), 9 - rows.shape[1]), 1.0)
+        rows = np.hstack([rows, pad])
+    return rows[:, :9]
+
+
+class ImageLoader:
+    """Decodes img1/<frame:06d><ext> on demand (lazy: only stages that need images pay for it)."""
+
+    def __init__(self, seq: SequenceInfo) -> None:
+        assert seq.image_dir is not None
+        self.seq = seq
+
+    def __call__(self, frame: int) -> np.ndarray:
+        path = self.seq.image_dir / f"{frame:06d}{self.seq.image_ext}"  # type: ignore[operator]
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise MifkitError(f"cannot read image for frame {frame}", file=path)
+        return image
+
+
+def format_results(rows: np.ndarray) -> str:
+    """MOTChallenge result lines `frame, id, x, y, w, h, conf, -1, -1, -1` from (R, 7) tlbr rows.
+
+    Sorted by (frame, id) with fixed precision, so the same tracking gives byte-identical files."""
+    if len(rows) == 0:
+        return ""
+    order = np.lexsort((rows[:, 1], rows[:, 0]))
+    rows = rows[order]
+    # Round first and add 0.0 so that -0.001 prints as 0.00, never as -0.00.
+    x = np.round(rows[:, 2], 2) + 0.0
+    y = np.round(rows[:, 3], 2) + 0.0
+    w = np.round(rows[:, 4] - rows[:, 2], 2) + 0.0
+    h = np.round(rows[:, 5] - rows[:, 3], 2) + 0.0
+    score = np.round(rows[:, 6], 4) + 0.0
+    frames = rows[:, 0].astype(np.int64)
+    ids = rows[:, 1].astype(np.int64)
+    return "".join(f"{f},{i},{a:.2f},{b:.2f},{c:.2f},{d:.2f},{s:.4f},-1,-1,-1\n"
+                   for f, i, a, b, c, d, s in zip(frames.tolist(), ids.tolist(), x.tolist(), y.tolist(),
+                                                  w.tolist(), h.tolist(), score.tolist()))
+
+
+def write_results(path: str | Path, rows: np.ndarray) -> Path:
+    return atomic_write_text(path, format_results(rows))

@@ -1,0 +1,66 @@
+"""Built-in lifecycle stage: birth, confirmation, death and post-processing of trajectories."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from mifkit.params import param
+from mifkit.plugins import hookimpl
+from mifkit.stages import Detections, Frame, LifecycleStage, TrackView
+
+
+@dataclass(frozen=True)
+class LifecycleParams:
+    min_hits: int = param(3, "consecutive matches from birth that confirm a track; a track missed "
+                             "before that is dropped with its rows", ge=1)
+    max_age: int = param(30, "frames a lost track is kept for reconnection (the paper's time gap)", ge=0)
+    min_birth_score: float | None = param(None, "unmatched detections below this score start no track "
+                                                "(null: every unmatched detection does)")
+    min_length: int = param(5, "post-processing: trajectories with fewer rows are removed (paper: 5)", ge=1)
+    output_box: Literal["state", "detection"] = param(
+        "state", "box written for a matched track: the motion estimate after update, or the detection")
+
+
+class DefaultLifecycle(LifecycleStage):
+    """Tentative -> confirmed after min_hits; lost up to max_age; short trajectories removed."""
+
+    name = "default"
+    Params = LifecycleParams
+
+    def __init__(self, params: LifecycleParams, sequence) -> None:
+        super().__init__(params, sequence)
+        self._confirmed: list[np.ndarray] = []
+
+    def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
+        if self.params.min_birth_score is None:
+            return unmatched
+        return unmatched[detections.scores[unmatched] >= self.params.min_birth_score]
+
+    def report(self, tracks: TrackView, frame: Frame) -> np.ndarray:
+        confirmed = tracks.hits >= self.params.min_hits
+        if confirmed.any():
+            self._confirmed.append(tracks.ids[confirmed & (tracks.hits == self.params.min_hits)])
+        return tracks.time_since_update == 0
+
+    def keep(self, tracks: TrackView, frame: Frame) -> np.ndarray:
+        tentative_missed = (tracks.hits < self.params.min_hits) & (tracks.time_since_update > 0)
+        return (tracks.time_since_update <= self.params.max_age) & ~tentative_missed
+
+    def output_boxes(self) -> str:
+        return self.params.output_box
+
+    def finalize(self, rows: np.ndarray) -> np.ndarray:
+        if len(rows) == 0:
+            return rows
+        confirmed = np.unique(np.concatenate(self._confirmed)) if self._confirmed else np.zeros(0)
+        rows = rows[np.isin(rows[:, 1], confirmed)]
+        ids, counts = np.unique(rows[:, 1], return_counts=True)
+        return rows[np.isin(rows[:, 1], ids[counts >= self.params.min_length])]
+
+
+@hookimpl
+def register_stages():
+    return [DefaultLifecycle]
