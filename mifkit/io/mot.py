@@ -15,7 +15,7 @@ from mifkit.errors import MifkitError
 from mifkit.io.atomic import atomic_write_text
 from mifkit.stages import SequenceInfo
 
-DETECTOR_SUFFIX = re.compile(r"-(DPM|FRCNN|SDP)$")
+DETECTOR_SUFFIX = re.compile(r"-(DPM|FRCNN|SDP)(?:-|$)")
 
 
 def find_sequences(path: str | Path) -> list[Path]:
@@ -139,6 +139,9 @@ def read_detections(path: str | Path, seq: SequenceInfo | None = None) -> Detect
     """det.txt in its 7- or 10-column form; rows may be unsorted; scores are kept as given (DPM margins)."""
     path = Path(path)
     rows = _parse_rows(path, 7, "detection file det/det.txt")
+    if len(rows) == 0:
+        raise MifkitError("no detections: the file is empty (expected rows frame, id, x, y, w, h, score)",
+                          file=path, line=1)
     frames = rows[:, 0]
     for check, message in (
         (frames != np.round(frames), "frame number is not an integer"),

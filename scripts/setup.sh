@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Creates .venv and installs mifkit with everything it needs, from the package registry only.
+#
+# Two known traps are handled here:
+#  - torch: an unpinned `torch` pulls a multi-GB CUDA build; the CPU build 2.13.0 is pinned first,
+#    so the `torch>=2.1` requirement of mifkit is already satisfied and pip fetches nothing more.
+#  - trackeval (official metrics) depends on opencv-python, which fights opencv-python-headless over
+#    the `cv2` module. It is installed with --no-deps; the libraries it really imports (numpy, scipy,
+#    matplotlib, pycocotools) come with mifkit itself. The script ends by checking that `import cv2`
+#    works and that opencv-python is absent.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+pip=(.venv/bin/python -m pip --disable-pip-version-check -q)
+"${pip[@]}" install --upgrade pip setuptools wheel
+"${pip[@]}" install "torch==2.13.0"
+"${pip[@]}" install --no-build-isolation -e ".[test]"
+"${pip[@]}" install --no-deps "trackeval==1.3.0"
+if .venv/bin/python -m pip show opencv-python >/dev/null 2>&1; then
+  "${pip[@]}" uninstall -y opencv-python
+  "${pip[@]}" install --force-reinstall --no-deps opencv-python-headless
+fi
+.venv/bin/python - <<'PY'
+import cv2, trackeval, torch, lap, filterpy, pluggy, yaml  # noqa: F401
+import mifkit_plugins  # noqa: F401
+print(f"mifkit environment ready: cv2 {cv2.__version__} (headless), torch {torch.__version__}")
+PY

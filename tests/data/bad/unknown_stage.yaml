@@ -1,0 +1,5 @@
+name: unknown-stage
+motion:
+  use: kalmann
+association: {use: iou}
+lifecycle: {use: default}

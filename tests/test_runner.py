@@ -1,0 +1,58 @@
+"""The runner on a real trimmed sequence: output format, determinism, timings, jobs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conftest import MINI_SEQ, ROOT
+from mifkit.config import DetectionParams
+from mifkit.io.mot import read_detections, read_seqinfo
+from mifkit.runner import preprocess_detections
+
+KALMAN = ROOT / "pipelines" / "kalman.yaml"
+
+
+def test_run_writes_mot_results_and_timings(cli, tmp_path):
+    code, out, _ = cli("run", KALMAN, "--data", MINI_SEQ, "--out", tmp_path, "--quiet")
+    assert code == 0
+    result = tmp_path / "MOT17-09-FRCNN-mini.txt"
+    rows = np.loadtxt(result, delimiter=",")
+    assert rows.shape[1] == 10 and len(rows) > 100
+    assert rows[:, 0].min() >= 1 and rows[:, 0].max() <= 60
+    assert (rows[:, 7:] == -1).all()
+    # every reported trajectory has at least min_length rows and ids are unique per frame
+    _, counts = np.unique(rows[:, 1], return_counts=True)
+    assert counts.min() >= 5
+    assert len(np.unique(rows[:, :2], axis=0)) == len(rows)
+    assert "frames/s" in out and "motion" in out
+    assert not list(tmp_path.glob(".*.part"))
+
+
+def test_same_input_gives_byte_identical_output(cli, tmp_path):
+    for name in ("a", "b"):
+        assert cli("run", KALMAN, "--data", MINI_SEQ.parent, "--out", tmp_path / name, "--quiet")[0] == 0
+    a = (tmp_path / "a" / "MOT17-09-FRCNN-mini.txt").read_bytes()
+    assert a == (tmp_path / "b" / "MOT17-09-FRCNN-mini.txt").read_bytes()
+
+
+def test_jobs_give_the_same_bytes(cli, tmp_path):
+    seqs = tmp_path / "seqs"
+    seqs.mkdir()
+    for name in ("s1", "s2"):
+        (seqs / name).symlink_to(MINI_SEQ, target_is_directory=True)
+    assert cli("run", KALMAN, "--data", seqs, "--out", tmp_path / "one", "--quiet")[0] == 0
+    assert cli("run", KALMAN, "--data", seqs, "--out", tmp_path / "two", "--quiet", "--jobs", "2")[0] == 0
+    for f in (tmp_path / "one").glob("*.txt"):
+        assert f.read_bytes() == (tmp_path / "two" / f.name).read_bytes()
+
+
+def test_detection_preprocessing_threshold_and_nms():
+    seq = read_seqinfo(MINI_SEQ)
+    table = read_detections(MINI_SEQ / "det" / "det.txt", seq)
+    assert np.all(np.diff(table.frames) >= 0)
+    kept = preprocess_detections(table, DetectionParams(min_score=0.5), seq)
+    assert len(kept) == int((table.scores >= 0.5).sum())
+    per_det = preprocess_detections(table, DetectionParams(min_score=0.0, min_score_per_detector={"FRCNN": 0.9}), seq)
+    assert per_det.scores.min() >= 0.9  # the sequence name carries the FRCNN suffix
+    nmsed = preprocess_detections(table, DetectionParams(nms_iou=0.3), seq)
+    assert 0 < len(nmsed) <= len(table)
