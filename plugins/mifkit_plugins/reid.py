@@ -1,7 +1,25 @@
-"""Built-in ReID (embedding) stages."""
+"""Built-in ReID (embedding) stages.
+
+`osnet` embeds detections with the pretrained OSNet x0.25 (MSMT17) shipped in `mifkit/weights`,
+`mifnet` with the paper's occlusion-aware model (appearance + visibility branch), checkpoint
+`mifkit/weights/mifnet_market.pt` unless `weights` points elsewhere. Both go through
+`mifkit.reid.extract.ReidExtractor` (crop, resize, fixed-size batches of `batch_size`).
+
+A stage instance lives for one sequence, but loading a model is expensive, so the extractor is kept
+in a module-level cache keyed by (model, weights file, device, batch size): every sequence of a run
+(and every test) that asks for the same model in one process reuses it.
+"""
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import Detections, Embeddings, Frame, ReIDStage
 
@@ -17,6 +35,78 @@ class NoReID(ReIDStage):
         raise RuntimeError("the 'none' reid stage computes no embeddings")
 
 
+@dataclass(frozen=True)
+class ReIDParams:
+    weights: str | None = param(None, "model weights file; null = the checkpoint shipped in the mifkit package")
+    batch_size: int = param(26, "crops per forward pass (the paper's fixed batch size is 26)", ge=1)
+    num_threads: int | None = param(None, "torch CPU threads (process-wide torch.set_num_threads); "
+                                          "null = leave torch's setting alone", ge=1)
+    device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
+
+
+_CACHE: dict[tuple, object] = {}
+_LOCK = threading.Lock()
+
+
+def get_extractor(model: str, weights: str | None, device: str, batch_size: int):
+    """The process-wide `ReidExtractor` for these settings (loaded on first use)."""
+    resolved = str(Path(weights).expanduser().resolve()) if weights is not None else None
+    key = (model, resolved, device, int(batch_size))
+    with _LOCK:
+        ex = _CACHE.get(key)
+        if ex is None:
+            from mifkit.reid.extract import ReidExtractor
+
+            ex = ReidExtractor(model, resolved, device=device, batch_size=batch_size)
+            _CACHE[key] = ex
+    return ex
+
+
+def clear_cache() -> None:
+    with _LOCK:
+        _CACHE.clear()
+
+
+class _ExtractorReID(ReIDStage):
+    model: ClassVar[str] = ""
+    Params = ReIDParams
+    needs_images = True
+
+    def __init__(self, params: ReIDParams, sequence) -> None:
+        super().__init__(params, sequence)
+        if params.num_threads is not None:
+            import torch
+
+            torch.set_num_threads(int(params.num_threads))
+        self.extractor = get_extractor(self.model, params.weights, params.device, params.batch_size)
+        self.crops = 0
+        self.degenerate = 0
+
+    def embed(self, frame: Frame, detections: Detections) -> Embeddings:
+        feats, vis = self.extractor.embed(frame.image(), detections.boxes)
+        self.crops += len(feats)
+        self.degenerate += int(len(feats) - np.count_nonzero(self.extractor.last_valid))
+        return Embeddings(np.ascontiguousarray(feats, dtype=np.float32),
+                          None if vis is None else np.asarray(vis, dtype=np.float32))
+
+    def stats(self) -> dict[str, float | int]:
+        return {"crops": self.crops, "degenerate_boxes": self.degenerate}
+
+
+class OSNetReID(_ExtractorReID):
+    """Pretrained OSNet x0.25 (MSMT17) from the package: 512-d features, no visibility."""
+
+    name = "osnet"
+    model = "osnet"
+
+
+class MIFNetReID(_ExtractorReID):
+    """The paper's occlusion-aware ReID model: 512-d features and a visibility per detection."""
+
+    name = "mifnet"
+    model = "mifnet"
+
+
 @hookimpl
 def register_stages():
-    return [NoReID]
+    return [NoReID, OSNetReID, MIFNetReID]
