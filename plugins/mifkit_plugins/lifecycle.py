@@ -19,6 +19,8 @@ class LifecycleParams:
     max_age: int = param(30, "frames a lost track is kept for reconnection (the paper's time gap)", ge=0)
     min_birth_score: float | None = param(None, "unmatched detections below this score start no track "
                                                 "(null: every unmatched detection does)")
+    min_birth_score_per_detector: dict[str, float] = param(
+        {}, "min_birth_score by detector suffix of the sequence name (DPM, FRCNN, SDP); overrides it")
     min_length: int = param(5, "post-processing: trajectories with fewer rows are removed (paper: 5)", ge=1)
     output_box: Literal["state", "detection"] = param(
         "state", "box written for a matched track: the motion estimate after update, or the detection")
@@ -33,11 +35,12 @@ class DefaultLifecycle(LifecycleStage):
     def __init__(self, params: LifecycleParams, sequence) -> None:
         super().__init__(params, sequence)
         self._confirmed: list[np.ndarray] = []
+        self.birth_score = params.min_birth_score_per_detector.get(sequence.detector or "", params.min_birth_score)
 
     def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
-        if self.params.min_birth_score is None:
+        if self.birth_score is None:
             return unmatched
-        return unmatched[detections.scores[unmatched] >= self.params.min_birth_score]
+        return unmatched[detections.scores[unmatched] >= self.birth_score]
 
     def report(self, tracks: TrackView, frame: Frame) -> np.ndarray:
         confirmed = tracks.hits >= self.params.min_hits

@@ -1,10 +1,11 @@
-"""Built-in motion stages."""
+"""Built-in motion stages: the rows of the paper's Table 1 (ego, ecc, kalman, kalman_ecc, mi)."""
 
 from mifkit.plugins import hookimpl
 
-from .kalman import KalmanMotion
+from .boxes import EccMotion, EgoMotion
+from .kalman import KalmanEccMotion, KalmanMotion, MIMotion
 
 
 @hookimpl
 def register_stages():
-    return [KalmanMotion]
+    return [KalmanMotion, KalmanEccMotion, MIMotion, EccMotion, EgoMotion]

@@ -1,25 +1,40 @@
-"""`kalman`: pedestrian motion only, a fading-memory constant-velocity Kalman filter (Eq. 2 without warp)."""
+"""Kalman motion stages of the paper (Table 1 rows): `kalman`, `kalman_ecc` (Eq. 2) and `mi` (Eq. 3-4).
+
+All three share the batched filter of `kalman_core` over ``[cx, cy, w, h, vcx, vcy, vw, vh]`` and differ
+only in the per-frame prior:
+
+- ``kalman``:      s' = F s,             P' = alpha F P F^T + Q
+- ``kalman_ecc``:  s' = warp(F s),       P' = J (alpha F P F^T + Q) J^T
+- ``mi``:          s' = warp(F_c s),     P' = J (alpha F_c P F_c^T + Q) J^T,  F_c = [[I, (dt + Ic) I], [0, I]]
+
+with J the warp's action on the state (`warp.state_warp`). Since one warp holds for the whole frame,
+each prior is a single (8, 8) matrix ``G = J F`` and offset ``b`` shared by every track.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from mifkit.params import param
 from mifkit.stages import Candidates, Detections, Frame, MotionStage, TrackColumns
 
-from .kalman_core import BatchKalman, boxes_to_z, state_to_boxes
+from .kalman_core import NDIM, BatchKalman, boxes_to_z, state_to_boxes, transition
+from .warp import intension, state_warp
 
 
 @dataclass(frozen=True)
 class KalmanParams:
-    alpha: float = param(1.2, "fading-memory factor of Eq. 2 (P = alpha F P F^T + Q); 1 = plain Kalman", ge=1.0)
+    alpha: float = param(1.2, "fading-memory factor of Eq. 2 (P = alpha F P F^T + Q); 1 = plain Kalman "
+                              "(filterpy's alpha is the square root of this)", ge=1.0)
     dt: float = param(0.15, "time step of the transition: position += dt * velocity per frame", gt=0.0)
     std_position: float = param(1 / 20, "process noise std of position, as a fraction of box height", gt=0.0)
     std_velocity: float = param(1 / 160, "process noise std of velocity, as a fraction of box height", gt=0.0)
     std_measurement: float = param(1 / 20, "measurement noise std, as a fraction of box height", gt=0.0)
     std_init_velocity: float = param(10 / 160, "initial velocity std of a new track, fraction of height", gt=0.0)
+    init_position_factor: float = param(2.0, "initial position std of a new track = this x std_position", gt=0.0)
 
 
 class KalmanMotion(MotionStage):
@@ -32,27 +47,103 @@ class KalmanMotion(MotionStage):
     def __init__(self, params: KalmanParams, sequence) -> None:
         super().__init__(params, sequence)
         self.kf = BatchKalman(params.dt, params.alpha, params.std_position, params.std_velocity,
-                              params.std_measurement, params.std_init_velocity)
+                              params.std_measurement, params.std_init_velocity, params.init_position_factor)
+        self._S_inv: np.ndarray | None = None  # innovation inverses of the current frame's priors
 
     def init_state(self, boxes: np.ndarray, frame: Frame) -> TrackColumns:
         mean, cov = self.kf.initiate(boxes)
         return {"mean": mean, "cov": cov}
 
-    def transition(self, state: TrackColumns, frame: Frame) -> np.ndarray | None:
-        """The state-transition matrix for this frame (None: the filter's constant F)."""
-        return None
+    def prior_model(self, frame: Frame) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+        """(G, b, Q_unit) of this frame's prior; None entries mean F, no offset, the diagonal Q."""
+        return None, None, None
 
     def predict(self, state: TrackColumns, frame: Frame) -> None:
-        state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], self.transition(state, frame))
+        G, b, Q_unit = self.prior_model(frame)
+        state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], G, b, Q_unit)
+        self._S_inv = None
 
     def boxes(self, state: TrackColumns) -> np.ndarray:
         return state_to_boxes(state["mean"])
 
+    def _innovation_inverse(self, state: TrackColumns) -> np.ndarray:
+        S_inv = self._S_inv
+        if S_inv is None or S_inv.shape[0] != state["mean"].shape[0]:
+            S_inv = self._S_inv = self.kf.innovation_inverse(state["mean"], state["cov"])
+        return S_inv
+
     def distance(self, state: TrackColumns, candidates: Candidates, detections: Detections) -> np.ndarray:
         z = boxes_to_z(detections.boxes[candidates.det_idx])
-        return self.kf.mahalanobis(state["mean"], state["cov"], candidates.track_idx, z)
+        return self.kf.mahalanobis_with(self._innovation_inverse(state), state["mean"], candidates.track_idx, z)
 
     def update(self, state: TrackColumns, rows: np.ndarray, boxes: np.ndarray, frame: Frame) -> None:
-        mean, cov = self.kf.update(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes))
+        S_inv = self._innovation_inverse(state)[rows]
+        mean, cov = self.kf.update(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S_inv)
         state["mean"][rows] = mean
         state["cov"][rows] = cov
+        self._S_inv = None  # the matched tracks' posteriors changed
+
+
+class KalmanEccMotion(KalmanMotion):
+    """Kalman+ECC (Eq. 2): Kalman predict, then the camera warp applied to the state and its covariance."""
+
+    name = "kalman_ecc"
+    Params = KalmanParams
+    uses_camera_motion = True
+
+    def __init__(self, params, sequence) -> None:
+        super().__init__(params, sequence)
+        self._QF = self.kf.Q_unit
+
+    def step_matrix(self, frame: Frame, A: np.ndarray) -> np.ndarray:
+        return self.kf.F
+
+    def prior_model(self, frame: Frame):
+        A = frame.camera_warp
+        F = self.step_matrix(frame, A) if A is not None else self.kf.F
+        if A is None:
+            return F, None, None
+        J, b = state_warp(A)
+        # warp(F s) = J F s + b;  J (alpha F P F^T + Q) J^T = alpha (J F) P (J F)^T + J Q J^T
+        return J @ F, b, J @ self.kf.Q_unit @ J.T
+
+
+@dataclass(frozen=True)
+class MIParams(KalmanParams):
+    ic_translation: Literal["pixels", "image", "none"] = param(
+        "pixels", "how Eq. 3 scales the warp's translation (pixels) against its unitless linear part: "
+                  "'pixels' = literal vec(A); 'image' = divided by image width/height; 'none' = left out")
+    ic_gain: float = param(1.0, "multiplier of Ic in F_c (1 = Eq. 4 as written)", ge=0.0)
+    ic_max: float = param(2.0, "upper clip of the intension Ic (2 = its natural maximum: no clipping)", ge=0.0)
+
+
+class MIMotion(KalmanEccMotion):
+    """Motion integration (Eq. 3-4): transition coupling position to velocity by (dt + Ic), then the warp."""
+
+    name = "mi"
+    Params = MIParams
+
+    def __init__(self, params: MIParams, sequence) -> None:
+        super().__init__(params, sequence)
+        self.ic_sum = 0.0
+        self.ic_count = 0
+
+    def intension(self, A: np.ndarray) -> float:
+        p = self.params
+        ic = intension(A, p.ic_translation, float(self.sequence.width), float(self.sequence.height))
+        return min(p.ic_gain * ic, p.ic_max)
+
+    def step_matrix(self, frame: Frame, A: np.ndarray) -> np.ndarray:
+        ic = self.intension(A)
+        self.ic_sum += ic
+        self.ic_count += 1
+        if ic == 0.0:
+            return self.kf.F
+        return transition(self.params.dt + ic)
+
+    def stats(self) -> dict[str, float | int]:
+        # sums (the CLI adds stats over sequences): mean Ic = ic_sum / ic_frames
+        return {"ic_sum": self.ic_sum, "ic_frames": self.ic_count}
+
+
+__all__ = ["KalmanMotion", "KalmanEccMotion", "MIMotion", "NDIM"]

@@ -1,10 +1,32 @@
 """A constant-velocity Kalman filter over many boxes at once (batched numpy, no per-track loop).
 
-State per track: [cx, cy, w, h, vcx, vcy, vw, vh]; measurement: [cx, cy, w, h]. Position moves by
-`dt * velocity` per frame (the paper's time step, dt = 0.15 by default), and the prior covariance is
-inflated by the fading-memory factor alpha: P = alpha F P F^T + Q (the paper's Eq. 2). Note that
-filterpy's `KalmanFilter.alpha` is squared internally: the paper's alpha equals filterpy's alpha**2.
-Process and measurement noise scale with the box height, so they fit near and far pedestrians alike.
+Parametrisation
+---------------
+State per track ``s = [cx, cy, w, h, vcx, vcy, vw, vh]`` (box centre, width, height in full-resolution
+pixels, and their rates of change); measurement ``z = [cx, cy, w, h]`` (``H = [I 0]``).
+
+Transition ``F = [[I, dt I], [0, I]]``: per frame a position moves by ``dt * velocity``, so the velocity is
+in pixels per *unit time* where one frame lasts ``dt`` (the paper's time step, 0.15). With constant
+``Q`` and ``R`` the absolute scale of ``dt`` only rescales the velocity; together with the process noise
+of the velocity it sets how fast the filter follows a change of speed.
+
+Prior (paper Eq. 2)::
+
+    s' = G s + b,   P' = alpha * G P G^T + Q'
+
+with ``G = F`` for the plain filter; camera-aware models (``kalman_ecc``, ``mi``) pass ``G = J F``,
+``b`` the warp's translation and ``Q' = J Q J^T`` (see `mifkit_plugins.motion.warp`). ``alpha`` is the
+paper's fading-memory factor, multiplying the propagated covariance once. filterpy's ``KalmanFilter``
+squares its ``alpha`` (``P = alpha**2 F P F^T + Q``): the paper's alpha equals filterpy's ``alpha**2``
+(tested in ``tests/test_motion_kalman.py``).
+
+Noise: standard deviations proportional to the box height ``h`` (taken from the state before the
+prediction for ``Q``, from the prior for ``R``), so near and far pedestrians are treated alike:
+``Q = diag((sp h)^2 x4, (sv h)^2 x4)``, ``R = (sm h)^2 I``.
+
+Speed: ``S^-1`` is computed once per frame (for the Mahalanobis distances) and reused by the update of
+the matched tracks; the 4x4 inverse is a vectorised symmetric-positive-definite solve (``np.linalg.inv``
+over the batch), the predict is one broadcast matmul against a single (8, 8) matrix.
 """
 
 from __future__ import annotations
@@ -12,104 +34,135 @@ from __future__ import annotations
 import numpy as np
 
 NDIM = 4
+SDIM = 2 * NDIM
+_DIAG8 = np.arange(SDIM)
+_DIAG4 = np.arange(NDIM)
 
 
 def transition(dt: float) -> np.ndarray:
-    F = np.eye(2 * NDIM)
+    """Constant-velocity transition over [pos(4), vel(4)] with position += dt * velocity."""
+    F = np.eye(SDIM)
     F[:NDIM, NDIM:] = dt * np.eye(NDIM)
     return F
 
 
 def boxes_to_z(boxes: np.ndarray) -> np.ndarray:
     """(N, 4) x1, y1, x2, y2 -> (N, 4) cx, cy, w, h."""
-    z = np.empty_like(boxes, dtype=np.float64)
-    z[:, 0] = 0.5 * (boxes[:, 0] + boxes[:, 2])
-    z[:, 1] = 0.5 * (boxes[:, 1] + boxes[:, 3])
-    z[:, 2] = boxes[:, 2] - boxes[:, 0]
-    z[:, 3] = boxes[:, 3] - boxes[:, 1]
+    z = np.empty((boxes.shape[0], 4), dtype=np.float64)
+    z[:, 0:2] = boxes[:, 0:2] + boxes[:, 2:4]
+    z[:, 0:2] *= 0.5
+    z[:, 2:4] = boxes[:, 2:4] - boxes[:, 0:2]
     return z
 
 
 def state_to_boxes(mean: np.ndarray) -> np.ndarray:
-    half_w = 0.5 * mean[:, 2]
-    half_h = 0.5 * mean[:, 3]
-    return np.stack([mean[:, 0] - half_w, mean[:, 1] - half_h, mean[:, 0] + half_w, mean[:, 1] + half_h], axis=1)
+    """(T, >=4) states -> (T, 4) x1, y1, x2, y2."""
+    out = np.empty((mean.shape[0], 4), dtype=np.float64)
+    half = 0.5 * mean[:, 2:4]
+    out[:, 0:2] = mean[:, 0:2] - half
+    out[:, 2:4] = mean[:, 0:2] + half
+    return out
 
 
 class BatchKalman:
-    """Noise model and the three batched operations: initiate, predict, update (+ Mahalanobis)."""
+    """Noise model and the batched operations: initiate, predict, innovation, Mahalanobis, update."""
 
     def __init__(self, dt: float, alpha: float, std_position: float, std_velocity: float,
-                 std_measurement: float, std_init_velocity: float) -> None:
-        self.dt = dt
-        self.alpha = alpha
-        self.F = transition(dt)
+                 std_measurement: float, std_init_velocity: float, init_position_factor: float = 2.0) -> None:
+        self.dt = float(dt)
+        self.alpha = float(alpha)
+        self.F = transition(self.dt)
         self.std_position = std_position
         self.std_velocity = std_velocity
         self.std_measurement = std_measurement
         self.std_init_velocity = std_init_velocity
+        self.init_position_factor = init_position_factor
+        # Q / h^2 as a diagonal and as a matrix, so camera-aware predicts can pass J Q J^T / h^2.
+        self.q_unit = np.concatenate([np.full(NDIM, std_position ** 2), np.full(NDIM, std_velocity ** 2)])
+        self.Q_unit = np.diag(self.q_unit)
+        self.r_unit = std_measurement ** 2
 
-    def _scale(self, h: np.ndarray) -> np.ndarray:
-        return np.maximum(h, 1.0)
+    @staticmethod
+    def _h2(mean: np.ndarray) -> np.ndarray:
+        h = np.maximum(mean[:, 3], 1.0)
+        return h * h
+
+    # ------------------------------------------------------------------ model pieces (also used by tests)
+
+    def process_noise(self, mean: np.ndarray) -> np.ndarray:
+        """(T, 8, 8) Q for each track (from the height in `mean`)."""
+        return self._h2(mean)[:, None, None] * self.Q_unit
+
+    def measurement_noise(self, mean: np.ndarray) -> np.ndarray:
+        """(T, 4, 4) R for each track (from the height in `mean`)."""
+        return (self.r_unit * self._h2(mean))[:, None, None] * np.eye(NDIM)
+
+    # ------------------------------------------------------------------ operations
 
     def initiate(self, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         z = boxes_to_z(boxes)
         n = len(z)
-        mean = np.zeros((n, 2 * NDIM))
+        mean = np.zeros((n, SDIM))
         mean[:, :NDIM] = z
-        h = self._scale(z[:, 3])
-        std = np.empty((n, 2 * NDIM))
-        std[:, :NDIM] = 2.0 * self.std_position * h[:, None]
-        std[:, NDIM:] = self.std_init_velocity * h[:, None]
-        cov = np.zeros((n, 2 * NDIM, 2 * NDIM))
-        idx = np.arange(2 * NDIM)
-        cov[:, idx, idx] = std ** 2
+        h2 = self._h2(z)
+        var = np.empty((n, SDIM))
+        var[:, :NDIM] = (self.init_position_factor * self.std_position) ** 2 * h2[:, None]
+        var[:, NDIM:] = self.std_init_velocity ** 2 * h2[:, None]
+        cov = np.zeros((n, SDIM, SDIM))
+        cov[:, _DIAG8, _DIAG8] = var
         return mean, cov
 
-    def process_noise(self, mean: np.ndarray) -> np.ndarray:
-        h = self._scale(mean[:, 3])
-        var = np.empty((len(mean), 2 * NDIM))
-        var[:, :NDIM] = (self.std_position * h[:, None]) ** 2
-        var[:, NDIM:] = (self.std_velocity * h[:, None]) ** 2
-        return var
-
-    def predict(self, mean: np.ndarray, cov: np.ndarray, F: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """x = F x; P = alpha F P F^T + Q. `F` may be (8, 8) or per track (T, 8, 8)."""
-        F = self.F if F is None else F
-        if F.ndim == 2:
-            mean = mean @ F.T
-            cov = F @ cov @ F.T
+    def predict(self, mean: np.ndarray, cov: np.ndarray, G: np.ndarray | None = None,
+                b: np.ndarray | None = None, Q_unit: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """s' = G s + b; P' = alpha G P G^T + h^2 Q_unit. G (8, 8) shared by all tracks (default F)."""
+        G = self.F if G is None else G
+        h2 = self._h2(mean)
+        new_mean = mean @ G.T
+        if b is not None:
+            new_mean += b
+        new_cov = G @ cov @ G.T
+        new_cov *= self.alpha
+        if Q_unit is None:
+            new_cov[:, _DIAG8, _DIAG8] += h2[:, None] * self.q_unit
         else:
-            mean = np.einsum("tij,tj->ti", F, mean)
-            cov = F @ cov @ np.swapaxes(F, 1, 2)
-        cov *= self.alpha
-        idx = np.arange(2 * NDIM)
-        cov[:, idx, idx] += self.process_noise(mean)
-        return mean, cov
+            new_cov += h2[:, None, None] * Q_unit
+        return new_mean, new_cov
 
-    def measurement_var(self, mean: np.ndarray) -> np.ndarray:
-        h = self._scale(mean[:, 3])
-        return np.repeat(((self.std_measurement * h) ** 2)[:, None], NDIM, axis=1)
+    def predict_per_track(self, mean: np.ndarray, cov: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Like `predict` with a (T, 8, 8) transition per track."""
+        h2 = self._h2(mean)
+        new_mean = np.einsum("tij,tj->ti", G, mean)
+        new_cov = G @ cov @ np.swapaxes(G, 1, 2)
+        new_cov *= self.alpha
+        new_cov[:, _DIAG8, _DIAG8] += h2[:, None] * self.q_unit
+        return new_mean, new_cov
 
     def innovation(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
         """S = H P H^T + R, (T, 4, 4)."""
         S = cov[:, :NDIM, :NDIM].copy()
-        idx = np.arange(NDIM)
-        S[:, idx, idx] += self.measurement_var(mean)
+        S[:, _DIAG4, _DIAG4] += (self.r_unit * self._h2(mean))[:, None]
         return S
 
-    def mahalanobis(self, mean: np.ndarray, cov: np.ndarray, track_idx: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Squared Mahalanobis distance of measurement z[p] to track track_idx[p] (the paper's d_m)."""
-        S_inv = np.linalg.inv(self.innovation(mean, cov))
-        diff = z - mean[track_idx, :NDIM]
-        return np.einsum("pi,pij,pj->p", diff, S_inv[track_idx], diff)
+    def innovation_inverse(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        return np.linalg.inv(self.innovation(mean, cov))
 
-    def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Standard Kalman correction of M tracks with their measurements z (M, 4)."""
-        S = self.innovation(mean, cov)
-        PHt = cov[:, :, :NDIM]  # P H^T, (M, 8, 4)
-        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)  # P H^T S^-1 (S symmetric)
+    @staticmethod
+    def mahalanobis_with(S_inv: np.ndarray, mean: np.ndarray, track_idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distance (det - track)^T S^-1 (det - track) per pair (the paper's d_m)."""
+        diff = z - mean[track_idx, :NDIM]
+        tmp = (S_inv[track_idx] @ diff[:, :, None])[:, :, 0]
+        return np.einsum("pi,pi->p", diff, tmp)
+
+    def mahalanobis(self, mean: np.ndarray, cov: np.ndarray, track_idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return self.mahalanobis_with(self.innovation_inverse(mean, cov), mean, track_idx, z)
+
+    def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray,
+               S_inv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Kalman correction of M tracks with measurements z (M, 4); `S_inv` (M, 4, 4) if already known."""
+        if S_inv is None:
+            S_inv = self.innovation_inverse(mean, cov)
+        K = cov[:, :, :NDIM] @ S_inv  # P H^T S^-1, (M, 8, 4)
         innov = z - mean[:, :NDIM]
-        mean = mean + np.einsum("mij,mj->mi", K, innov)
-        cov = cov - K @ cov[:, :NDIM, :]
-        return mean, cov
+        new_mean = mean + (K @ innov[:, :, None])[:, :, 0]
+        new_cov = cov - K @ cov[:, :NDIM, :]
+        return new_mean, new_cov
