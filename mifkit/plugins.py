@@ -109,11 +109,21 @@ def _allow_list() -> set[str] | None:
 
 
 def _entry_points() -> list[md.EntryPoint]:
-    eps = md.entry_points(group=ENTRY_POINT_GROUP)
-    # One distribution may be visible twice (e.g. an editable install and a build dir): keep one.
+    """Entry points of the group, sorted by name. The same distribution seen twice (an editable
+    install beside a build folder) counts once; two distributions using one name is an error,
+    since keeping either would silently hide the other's stages."""
     seen: dict[str, md.EntryPoint] = {}
-    for ep in eps:
-        seen.setdefault(ep.name, ep)
+    for ep in md.entry_points(group=ENTRY_POINT_GROUP):
+        other = seen.get(ep.name)
+        if other is None:
+            seen[ep.name] = ep
+            continue
+        dist_a = other.dist.name if other.dist is not None else "?"
+        dist_b = ep.dist.name if ep.dist is not None else "?"
+        if dist_a != dist_b:
+            raise MifkitError(f"two distributions register the entry point name '{ep.name}': {dist_a} "
+                              f"({other.value}) and {dist_b} ({ep.value}); rename one",
+                              key=f"entry point {ENTRY_POINT_GROUP}:{ep.name}")
     return [seen[name] for name in sorted(seen)]
 
 
