@@ -10,10 +10,11 @@ exactly ``max_cost`` is worth nothing (it may or may not be taken). With ``max_c
 becomes: a maximum-cardinality matching of minimum total cost. NaN and infinite costs are
 impossible pairs.
 
-`solve_sparse` splits the bipartite graph of the allowed pairs into connected components and
-solves each on its own: blocking makes the graph fall apart into many small pieces, most of them a
-single row or a single column (solved by one argmin, vectorised over all of them), and the rest
-are far cheaper as several small dense problems than as one large one.
+`solve_sparse` splits the bipartite graph of the allowed pairs into connected components. Where
+the rows' (or the columns') cheapest pairs do not collide, taking them is optimal, which settles
+most components at once, vectorised (after blocking and gating the graph falls apart into small
+pieces, mostly single pairs and stars); the rest are solved one by one with lapjv, far cheaper as
+several small dense problems than as one large one.
 """
 
 from __future__ import annotations
@@ -111,39 +112,45 @@ def solve_sparse(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, c
     ucols, c = np.unique(cols, return_inverse=True)
     nr, nc = urows.size, ucols.size
     cost, limit = _effective_limit(cost, max_cost, min(nr, nc))
+
+    # Shortcut: every allowed match is worth limit - cost >= 0, so sum over rows of (limit - the
+    # row's cheapest cost) bounds any matching's worth. If the rows' cheapest pairs use distinct
+    # columns, taking them all reaches the bound: optimal. The same holds with rows and columns
+    # swapped. Blocking makes this the common case; it is decided per component further down.
+    row_best = _cheapest(r, c, cost)  # one pair per row, rows ascending
+    col_best = _cheapest(c, r, cost)  # one pair per column
+    row_claims = np.bincount(c[row_best], minlength=nc)
+    col_claims = np.bincount(r[col_best], minlength=nr)
+    if row_claims.max() <= 1:
+        return urows[r[row_best]], ucols[c[row_best]]
+    if col_claims.max() <= 1:
+        pick = col_best[np.argsort(r[col_best], kind="stable")]
+        return urows[r[pick]], ucols[c[pick]]
     if nr * nc <= _DENSE_CELLS:
         mr, mc = _dense_block(r, c, cost, nr, nc, limit)
         return urows[mr], ucols[mc]
 
     graph = coo_matrix((np.ones(r.size, dtype=np.int8), (r, nr + c)), shape=(nr + nc, nr + nc)).tocsr()
-    _, label = connected_components(graph, directed=False)
-    comp = label[r]  # component of each pair
-    n_comp = int(label.max()) + 1
-    comp_rows = np.bincount(label[:nr], minlength=n_comp)
-    comp_cols = np.bincount(label[nr:], minlength=n_comp)
+    n_comp, label = connected_components(graph, directed=False)
+    # A column claimed twice spoils the row shortcut for its component; likewise a row claimed twice.
+    row_ok = np.ones(n_comp, dtype=bool)
+    row_ok[label[nr + np.flatnonzero(row_claims > 1)]] = False
+    col_ok = np.ones(n_comp, dtype=bool)
+    col_ok[label[np.flatnonzero(col_claims > 1)]] = False
+    col_ok &= ~row_ok
 
-    out_r, out_c = [], []
-    # A component with one row or one column matches exactly one pair: its cheapest (the lowest
-    # index wins a tie), for all such components at once.
-    star = (comp_rows == 1) | (comp_cols == 1)
-    on_star = star[comp]
-    if on_star.any():
-        idx = np.flatnonzero(on_star)
-        order = idx[np.lexsort((c[idx], r[idx], cost[idx], comp[idx]))]
-        first = np.ones(order.size, dtype=bool)
-        first[1:] = comp[order[1:]] != comp[order[:-1]]
-        best = order[first]
-        out_r.append(r[best])
-        out_c.append(c[best])
-    rest = np.flatnonzero(~on_star)
-    if rest.size:
-        # Group the remaining pairs by component; within each, local dense indices.
+    by_rows = row_best[row_ok[label[r[row_best]]]]
+    by_cols = col_best[col_ok[label[r[col_best]]]]
+    out_r, out_c = [r[by_rows], r[by_cols]], [c[by_rows], c[by_cols]]
+    hard = ~(row_ok | col_ok)
+    if hard.any():
+        comp = label[r]
+        rest = np.flatnonzero(hard[comp])
         rest = rest[np.argsort(comp[rest], kind="stable")]
         cut = np.flatnonzero(np.diff(comp[rest])) + 1
         for block in np.split(rest, cut):
-            br, bc = r[block], c[block]
-            lr, li = np.unique(br, return_inverse=True)
-            lc, lj = np.unique(bc, return_inverse=True)
+            lr, li = np.unique(r[block], return_inverse=True)
+            lc, lj = np.unique(c[block], return_inverse=True)
             mr, mc = _dense_block(li, lj, cost[block], lr.size, lc.size, limit)
             out_r.append(lr[mr])
             out_c.append(lc[mc])
@@ -151,6 +158,14 @@ def solve_sparse(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, c
     mc = np.concatenate(out_c)
     order = np.argsort(mr, kind="stable")
     return urows[mr[order]], ucols[mc[order]]
+
+
+def _cheapest(a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Index of the cheapest pair of each a = 0..max (ties: lowest b), in order of a."""
+    order = np.lexsort((b, cost, a))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = a[order[1:]] != a[order[:-1]]
+    return order[first]
 
 
 def _dense_block(r: np.ndarray, c: np.ndarray, cost: np.ndarray, nr: int, nc: int,

@@ -62,7 +62,7 @@ class IntegralParams(RegionParams):
     cells_x: int = param(16, "grid columns over the frame width (paper: 16)", ge=1)
     cells_y: int = param(8, "grid rows over the frame height (paper: 8)", ge=1)
     share_regions: bool = param(True, "answer each distinct cell region once and share the answer between "
-                                      "the tracks snapped to it (same result, fewer lookups)")
+                                      "the tracks snapped to it, where that halves the lookups (same result)")
 
 
 class NoBlocking(BlockingStage):
@@ -111,12 +111,18 @@ class IoUBlocking(BlockingStage):
         return Candidates(t, d, n_t, n_d)
 
 
-def _cell_index(v: np.ndarray, scale: float, n: int) -> np.ndarray:
-    """Grid cell of coordinate v: monotone in v, clipped to the border cells, NaN -> 0."""
-    c = np.floor(v * scale)
-    np.fmax(c, 0.0, out=c)  # fmax also maps NaN to 0 (the callers mask such boxes out)
-    np.minimum(c, n - 1, out=c)
-    return c.astype(np.intp)
+def _cells(x1: np.ndarray, y1: np.ndarray, x2: np.ndarray, y2: np.ndarray, sx: float, sy: float, m_cols: int,
+           n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Grid cells of box corners (monotone in the coordinate, clipped into the border cells), and
+    which boxes have a NaN coordinate (their cells are 0 and must be masked by the caller)."""
+    c = np.stack((x1, x2, y1, y2))
+    bad = np.isnan(c).any(axis=0)
+    c *= np.array([[sx], [sx], [sy], [sy]])
+    np.floor(c, out=c)
+    np.fmax(c, 0.0, out=c)  # fmax maps NaN to 0 too
+    np.minimum(c, np.array([[m_cols - 1], [m_cols - 1], [n_rows - 1], [n_rows - 1]]), out=c)
+    ci = c.astype(np.intp)
+    return ci[0], ci[2], ci[1], ci[3], bad
 
 
 def _count_dtype(n_cells: int) -> type:
@@ -148,29 +154,29 @@ class IntegralBlocking(BlockingStage):
         flat = integral.reshape(-1, n_d)  # row n * (M + 1) + m holds the D-vector I(m - 1, n - 1)
 
         # Each track's region in cells, inclusive; the zero border of `integral` makes index -1 read 0.
-        x1 = _cell_index(rx1, sx, m_cols)
-        x2 = _cell_index(rx2, sx, m_cols)
-        y1 = _cell_index(ry1, sy, n_rows)
-        y2 = _cell_index(ry2, sy, n_rows)
+        x1, y1, x2, y2, bad = _cells(rx1, ry1, rx2, ry2, sx, sy, m_cols, n_rows)
         stride = m_cols + 1
         lo, hi = y1 * stride, (y2 + 1) * stride
         # Eq. 7 as (I(x2, y2) + I(x1-1, y1-1)) - (I(x2, y1-1) + I(x1-1, y2)): four rows, one gather.
         corners = np.stack((hi + x2 + 1, lo + x1, lo + x2 + 1, hi + x1), axis=1)
-        bad = np.isnan(rx1) | np.isnan(ry1) | np.isnan(rx2) | np.isnan(ry2)
         if bad.any():
             corners[bad] = 0  # I(-1, -1) is all zeros: no candidates
 
-        if p.share_regions:
-            # Tracks snapped to the same cells get the same answer: look each region up once.
+        share = False
+        if p.share_regions and n_t > 1:
+            # Tracks snapped to the same cells get the same answer: look each region up once, when
+            # that at least halves the lookups (otherwise spreading the answers costs more).
             key = ((y2 * n_rows + y1) * m_cols + x2) * m_cols + x1
             key[bad] = -1
             _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
-            corners = corners[first]
+            share = 2 * first.size <= n_t
+            if share:
+                corners = corners[first]
         g = flat[corners]  # (R, 4, D)
         # Unsigned wrap-around is harmless: the true count lies in [0, M*N] and the dtype holds M*N.
         hit = (g[:, 0] + g[:, 1]) != (g[:, 2] + g[:, 3])
         r, d = np.divmod(np.flatnonzero(hit), n_d)
-        if not p.share_regions:
+        if not share:
             return Candidates(r, d, n_t, n_d)
         return _expand(r, d, inverse.reshape(-1), first.size, n_t, n_d)
 
@@ -184,11 +190,7 @@ class IntegralBlocking(BlockingStage):
         passes of running sums over the grid lines, the recursion of Eq. 6 taken one axis at a time.
         """
         n_d = dx1.shape[0]
-        cx1 = _cell_index(dx1, sx, m_cols)
-        cx2 = _cell_index(dx2, sx, m_cols)
-        cy1 = _cell_index(dy1, sy, n_rows)
-        cy2 = _cell_index(dy2, sy, n_rows)
-        bad = np.isnan(dx1) | np.isnan(dy1) | np.isnan(dx2) | np.isnan(dy2)
+        cx1, cy1, cx2, cy2, bad = _cells(dx1, dy1, dx2, dy2, sx, sy, m_cols, n_rows)
         if bad.any():
             cx1[bad], cx2[bad] = 1, 0  # an empty column range: the detection is in no cell
         gm = np.arange(m_cols)[:, None]
