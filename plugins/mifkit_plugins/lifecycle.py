@@ -22,6 +22,9 @@ class LifecycleParams:
     min_birth_score_per_detector: dict[str, float] = param(
         {}, "min_birth_score by detector suffix of the sequence name (DPM, FRCNN, SDP); overrides it")
     min_length: int = param(5, "post-processing: trajectories with fewer rows are removed (paper: 5)", ge=1)
+    interpolate_max_gap: int = param(0, "post-processing: fill gaps of at most this many missing frames inside a "
+                                        "trajectory by linear interpolation of the boxes (0: off; not in the "
+                                        "paper, which only removes short trajectories)", ge=0)
     output_box: Literal["state", "detection"] = param(
         "state", "box written for a matched track: the motion estimate after update, or the detection")
 
@@ -61,7 +64,39 @@ class DefaultLifecycle(LifecycleStage):
         confirmed = np.unique(np.concatenate(self._confirmed)) if self._confirmed else np.zeros(0)
         rows = rows[np.isin(rows[:, 1], confirmed)]
         ids, counts = np.unique(rows[:, 1], return_counts=True)
-        return rows[np.isin(rows[:, 1], ids[counts >= self.params.min_length])]
+        rows = rows[np.isin(rows[:, 1], ids[counts >= self.params.min_length])]
+        if self.params.interpolate_max_gap > 0:
+            rows = interpolate_gaps(rows, self.params.interpolate_max_gap)
+        return rows
+
+
+def interpolate_gaps(rows: np.ndarray, max_gap: int) -> np.ndarray:
+    """Add linearly interpolated rows for gaps of 1..max_gap missing frames within each identity.
+
+    `rows` (R, 7): frame, id, x1, y1, x2, y2, score. Interpolated rows take the smaller score of the two
+    ends. The result is sorted by (frame, id), like the runner's rows.
+    """
+    if len(rows) < 2:
+        return rows
+    order = np.lexsort((rows[:, 0], rows[:, 1]))
+    r = rows[order]
+    same = r[1:, 1] == r[:-1, 1]
+    missing = (r[1:, 0] - r[:-1, 0] - 1).astype(np.int64)
+    fill = np.flatnonzero(same & (missing >= 1) & (missing <= max_gap))
+    if len(fill) == 0:
+        return rows
+    counts = missing[fill]
+    start = np.repeat(fill, counts)
+    offsets = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + 1  # 1..gap
+    t = offsets / np.repeat(counts + 1, counts)
+    a, b = r[start], r[start + 1]
+    new = np.empty((len(start), 7))
+    new[:, 0] = a[:, 0] + offsets
+    new[:, 1] = a[:, 1]
+    new[:, 2:6] = a[:, 2:6] + t[:, None] * (b[:, 2:6] - a[:, 2:6])
+    new[:, 6] = np.minimum(a[:, 6], b[:, 6])
+    out = np.concatenate([rows, new])
+    return out[np.lexsort((out[:, 1], out[:, 0]))]
 
 
 @hookimpl
