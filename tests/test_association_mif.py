@@ -1,0 +1,111 @@
+"""The `mif` association: chi-square gating, score rounds, and the paper's combined cost on synthetic data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mifkit.stages import AssociationInput, Candidates, Detections, SequenceInfo, TrackView
+from mifkit_plugins.association import MifAssociation, MifParams, chi2_gate
+
+SEQ = SequenceInfo("MOT17-99-FRCNN", 30.0, 100, 1920, 1080, detector="FRCNN")
+
+
+def view(n: int, hits=None, gap=None) -> TrackView:
+    hits = np.full(n, 10, dtype=np.int64) if hits is None else np.asarray(hits, dtype=np.int64)
+    gap = np.ones(n, dtype=np.int64) if gap is None else np.asarray(gap, dtype=np.int64)
+    return TrackView(np.arange(1, n + 1), hits, hits + gap, gap, np.ones(n, dtype=np.int64))
+
+
+def problem(track_boxes, det_boxes, scores, md=None, ad=None, hits=None, gap=None, dof=4):
+    t, d = len(track_boxes), len(det_boxes)
+    c = Candidates.dense(t, d)
+    return AssociationInput(5, view(t, hits, gap), np.asarray(track_boxes, float),
+                            Detections(np.asarray(det_boxes, float), np.asarray(scores, float)), c,
+                            None if md is None else np.asarray(md, float), dof,
+                            None if ad is None else np.asarray(ad, float))
+
+
+def pairs(m) -> set:
+    return set(zip(m.track_idx.tolist(), m.det_idx.tolist()))
+
+
+BOX = [100.0, 100.0, 150.0, 250.0]
+NEAR = [104.0, 102.0, 154.0, 252.0]
+
+
+def test_chi2_gate_values():
+    assert chi2_gate(4, 0.95) == pytest.approx(9.4877, abs=1e-3)
+    assert chi2_gate(2, 0.95) == pytest.approx(5.9915, abs=1e-3)
+
+
+def test_mahalanobis_gate_blocks_overlapping_pair_of_an_old_track():
+    a = MifAssociation(MifParams(), SEQ)
+    # overlap is large, but the filter says the detection is far beyond its uncertainty
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[50.0]))) == set()
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[3.0]))) == {(0, 0)}
+    # a young track (hits < gate_min_hits) is not gated: its S is the initial guess
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[50.0], hits=[1]))) == {(0, 0)}
+    # the gate's dof comes from the problem: 2 dof -> 5.99
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[7.0], dof=2))) == set()
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[7.0], dof=4))) == {(0, 0)}
+    # no motion distance (ecc / ego): IoU only
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9]))) == {(0, 0)}
+
+
+def test_low_score_second_round_only_for_tracks_seen_last_frame():
+    a = MifAssociation(MifParams(high_score_per_detector={"FRCNN": 0.6}), SEQ)
+    # score 0.3 < high: round 2, needs IoU >= 0.5 and a track matched in the previous frame
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.3]))) == {(0, 0)}
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.3], gap=[3]))) == set()
+    b = MifAssociation(MifParams(high_score_per_detector={"FRCNN": 0.6}, second_round=False), SEQ)
+    assert pairs(b.associate(problem([BOX], [NEAR], [0.3]))) == set()
+    # per-detector threshold: another detector falls back to high_score (0.5)
+    other = MifAssociation(MifParams(high_score_per_detector={"DPM": 0.0}, second_round=False), SEQ)
+    assert pairs(other.associate(problem([BOX], [NEAR], [0.55]))) == {(0, 0)}
+
+
+def test_high_score_detection_preferred_in_round_one():
+    a = MifAssociation(MifParams(), SEQ)
+    far_low = [101.0, 101.0, 151.0, 251.0]  # better overlap but low score
+    m = a.associate(problem([BOX], [NEAR, far_low], [0.9, 0.2]))
+    assert pairs(m) == {(0, 0)}
+
+
+def test_combined_cost_weights_motion_by_miss_rate_power_time_gap():
+    p = MifParams(miss_rate=0.5, appearance_gate=0.5)
+    a = MifAssociation(p, SEQ)
+    gate = chi2_gate(4, 0.95)
+    md = np.array([0.2 * gate, 0.8 * gate])
+    ad = np.array([0.4, 0.1])
+    for gap in (1, 3):
+        prob = problem([BOX], [NEAR, NEAR], [0.9, 0.9], md=md, ad=ad, gap=[gap])
+        cost, allowed = a.combined_cost(prob, gate)
+        w = 0.5 ** gap
+        np.testing.assert_allclose(cost, w * md / gate + (1 - w) * ad)
+        assert allowed.all()
+    # fresh track (gap 1, w = 0.5): motion wins -> detection 0 (0.3 < 0.45); lost for 3 frames
+    # (w = 0.125): appearance dominates -> detection 1 (0.1875 < 0.375)
+    assert pairs(a.associate(problem([BOX], [NEAR, NEAR], [0.9, 0.9], md=md, ad=ad, gap=[1]))) == {(0, 0)}
+    assert pairs(a.associate(problem([BOX], [NEAR, NEAR], [0.9, 0.9], md=md, ad=ad, gap=[3]))) == {(0, 1)}
+
+
+def test_combined_cost_gates():
+    a = MifAssociation(MifParams(appearance_gate=0.3), SEQ)
+    gate = chi2_gate(4, 0.95)
+    # appearance too far: blocked even with a perfect motion match
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[0.0], ad=[0.35]))) == set()
+    # motion outside the chi-square gate: blocked even with a perfect appearance match
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[1.1 * gate], ad=[0.0]))) == set()
+    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[0.5 * gate], ad=[0.1]))) == {(0, 0)}
+    # max_cost bounds the fused cost
+    strict = MifAssociation(MifParams(appearance_gate=0.3, max_cost=0.2), SEQ)
+    assert pairs(strict.associate(problem([BOX], [NEAR], [0.9], md=[0.5 * gate], ad=[0.25]))) == set()
+
+
+def test_only_candidate_pairs_are_considered():
+    a = MifAssociation(MifParams(), SEQ)
+    prob = problem([BOX, [400.0, 100.0, 450.0, 250.0]], [NEAR, [402.0, 101.0, 452.0, 251.0]], [0.9, 0.9])
+    sparse = Candidates(np.array([1], dtype=np.intp), np.array([1], dtype=np.intp), 2, 2)
+    prob = AssociationInput(prob.frame, prob.tracks, prob.track_boxes, prob.detections, sparse, None, 4, None)
+    assert pairs(a.associate(prob)) == {(1, 1)}
