@@ -1,13 +1,7 @@
-# A first complete tracker: Kalman motion (Eq. 2 without camera warp), IoU association, birth/death.
+# Table 1, row "Kalman": pedestrian motion only (Eq. 2 without the warp); otherwise as mi.yaml.
+# The earlier SORT-like baseline that had this name is pipelines/sort.yaml.
 name: kalman
-description: SORT-like baseline - fading-memory Kalman filter, IoU assignment, min hits / max age.
-detections:
-  min_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
+description: Fading-memory constant-velocity Kalman filter, no camera motion; otherwise as mi.yaml.
+extends: mi.yaml
 motion:
   use: kalman
-association:
-  use: iou
-  params: {min_iou: 0.3}
-lifecycle:
-  use: default
-  params: {min_hits: 3, max_age: 30, min_length: 5}

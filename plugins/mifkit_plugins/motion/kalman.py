@@ -30,9 +30,11 @@ class KalmanParams:
     alpha: float = param(1.2, "fading-memory factor of Eq. 2 (P = alpha F P F^T + Q); 1 = plain Kalman "
                               "(filterpy's alpha is the square root of this)", ge=1.0)
     dt: float = param(0.15, "time step of the transition: position += dt * velocity per frame", gt=0.0)
-    std_position: float = param(1 / 20, "process noise std of position, as a fraction of box height", gt=0.0)
+    std_position: float = param(1 / 160, "process noise std of position, as a fraction of box height "
+                                         "(measured on MOT17 train: smaller than SORT's 1/20 is better, "
+                                         "see docs/motion.md)", gt=0.0)
     std_velocity: float = param(1 / 160, "process noise std of velocity, as a fraction of box height", gt=0.0)
-    std_measurement: float = param(1 / 20, "measurement noise std, as a fraction of box height", gt=0.0)
+    std_measurement: float = param(1 / 10, "measurement noise std, as a fraction of box height", gt=0.0)
     std_init_velocity: float = param(10 / 160, "initial velocity std of a new track, fraction of height", gt=0.0)
     init_position_factor: float = param(2.0, "initial position std of a new track = this x std_position", gt=0.0)
 

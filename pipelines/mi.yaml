@@ -1,0 +1,29 @@
+# Table 1, row "MI": motion integration (Eq. 3-4), the paper's motion model, with the shared
+# detection thresholds, association and lifecycle of every Table 1 row (the other rows extend
+# this file and change only motion.use). Camera motion: pass --camera-motion DIR (GMC files) or
+# set camera.use: ecc on sequences with images.
+name: mi
+description: MIFT motion integration - Kalman with F_c = [[I, (dt+Ic) I], [0, I]], camera warp, Mahalanobis-gated rounds.
+detections:
+  # DPM scores are SVM margins (about -0.5 .. 4.8), FRCNN / SDP scores are in (0, 1]: the low
+  # threshold keeps detections for the second (low-score) association round.
+  min_score_per_detector: {DPM: -0.5, FRCNN: 0.1, SDP: 0.1}
+motion:
+  use: mi
+blocking:
+  use: iou
+  params: {margin: 0.0}   # only overlapping pairs: every round needs IoU >= 0.3, so nothing is lost
+association:
+  use: mif
+  params:
+    high_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
+    min_iou: 0.3
+    low_min_iou: 0.5
+lifecycle:
+  use: default
+  params:
+    min_hits: 3
+    max_age: 30
+    min_length: 5
+    min_birth_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
+    interpolate_max_gap: 20
