@@ -23,7 +23,7 @@ lifecycle:
   use: default
   params:
     min_hits: 3
-    max_age: 30
+    max_age: 60          # frames a lost track is kept (matched again by IoU of its prediction)
     min_length: 5
     min_birth_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
-    interpolate_max_gap: 20
+    interpolate_max_gap: 40   # post-processing, not in the paper: see docs/motion.md

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from scipy.special import chdtri  # imported here, not in the frame loop (scipy.stats takes seconds)
 
 from mifkit.assignment import solve_sparse
 from mifkit.geometry import pair_iou
@@ -57,9 +58,7 @@ class IoUAssociation(AssociationStage):
 @lru_cache(maxsize=None)
 def chi2_gate(dof: int, probability: float) -> float:
     """Inverse chi-square CDF: the squared-Mahalanobis threshold that keeps `probability` of true matches."""
-    from scipy.stats import chi2
-
-    return float(chi2.ppf(probability, dof))
+    return float(chdtri(dof, 1.0 - probability))
 
 
 @dataclass(frozen=True)
