@@ -215,6 +215,37 @@ def run(frames, layout: str, sizes, repeats: int, seed: int) -> list[dict]:
     return results
 
 
+# ------------------------------------------------------------------------------------ margins
+
+def margin_stats(data: Path, gaps=(1, 5, 10, 30)) -> str:
+    """How much margin (in box heights) a region needs to still meet the same person k frames later.
+
+    The region is the person's gt box at frame f, left where it is (no motion model at all, so an
+    upper bound for a tracker that predicts); needed = max over the four sides of the gap between
+    region and the gt box at frame f + k, divided by the height at f.
+    """
+    lines = ["| sequence | k | share needing > 0 | 99 % | 99.9 % | max |", "|---|---|---|---|---|---|"]
+    for seq in sorted((data / "MOT17" / "train").glob("MOT17-*-FRCNN")):
+        gt = np.loadtxt(seq / "gt" / "gt.txt", delimiter=",", ndmin=2)
+        gt = gt[(gt[:, 6] == 1) & (gt[:, 7] == 1)]
+        key = gt[:, 1] * 1_000_000 + gt[:, 0]
+        order = np.argsort(key)
+        gt, key = gt[order], key[order]
+        for k in gaps:
+            j = np.searchsorted(key, key + k)
+            ok = j < len(key)
+            ok[ok] = key[j[ok]] == key[ok] + k
+            a, b = gt[ok], gt[j[ok]]
+            ax1, ay1, ax2, ay2 = a[:, 2], a[:, 3], a[:, 2] + a[:, 4], a[:, 3] + a[:, 5]
+            bx1, by1, bx2, by2 = b[:, 2], b[:, 3], b[:, 2] + b[:, 4], b[:, 3] + b[:, 5]
+            gap = np.maximum.reduce([bx1 - ax2, ax1 - bx2, by1 - ay2, ay1 - by2, np.zeros(len(a))])
+            need = gap / a[:, 5]
+            q = np.quantile(need, [0.99, 0.999]) if len(need) else [np.nan, np.nan]
+            lines.append(f"| {seq.name} | {k} | {np.mean(need > 0):.4f} | {q[0]:.2f} | {q[1]:.2f} | "
+                         f"{need.max() if len(need) else np.nan:.2f} |")
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------------------ report
 
 def fmt(v: float) -> str:
@@ -294,7 +325,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--plot", type=Path, default=REPO / "docs" / "figures" / "blocking_speed.png")
     ap.add_argument("--json", type=Path, default=None, help="also write the raw medians here")
+    ap.add_argument("--margins", action="store_true",
+                    help="only print the margin statistics from MOT17 gt that chose the default margin")
     args = ap.parse_args(argv)
+    if args.margins:
+        print(margin_stats(args.data))
+        return 0
 
     frames = load_gt_frames(args.data)
     layouts = ("mosaic", "crowd") if args.layout == "both" else (args.layout,)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -40,6 +41,20 @@ def iou_stage(margin=0.0, margin_px=0.0, frame=None):
 def integral_stage(margin=0.0, margin_px=0.0, cells_x=16, cells_y=8, share=True, frame=None):
     return IntegralBlocking(IntegralParams(margin=margin, margin_px=margin_px, cells_x=cells_x, cells_y=cells_y,
                                            share_regions=share), (frame or make_frame()).sequence)
+
+
+@contextlib.contextmanager
+def tuning(chunk: int, share_min: int):
+    """Small chunks and sharing at any size, so that tiny cases run the multi-chunk and shared paths."""
+    old = blocking._IOU_CHUNK, blocking._SHARE_MIN_PAIRS
+    blocking._IOU_CHUNK, blocking._SHARE_MIN_PAIRS = chunk, share_min
+    try:
+        yield
+    finally:
+        blocking._IOU_CHUNK, blocking._SHARE_MIN_PAIRS = old
+
+
+tunings = st.sampled_from([(1 << 17, 1 << 17), (5, 0), (1, 0)])
 
 
 def pairs(c: Candidates) -> set[tuple[int, int]]:
@@ -140,19 +155,22 @@ SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[Heal
 # ------------------------------------------------------------------------------------ properties
 
 @SETTINGS
-@given(box_lists, box_lists, margins, margins_px)
-def test_iou_matches_pairwise_reference(tracks, detections, margin, margin_px):
-    c = iou_stage(margin, margin_px).candidates(boxes_array(tracks), dets(detections), make_frame())
+@given(box_lists, box_lists, margins, margins_px, tunings)
+def test_iou_matches_pairwise_reference(tracks, detections, margin, margin_px, tune):
+    with tuning(*tune):
+        c = iou_stage(margin, margin_px).candidates(boxes_array(tracks), dets(detections), make_frame())
     check_well_formed(c, len(tracks), len(detections))
     assert pairs(c) == ref_iou(tracks, detections, margin, margin_px)
 
 
 @SETTINGS
-@given(box_lists, box_lists, margins, margins_px, grids, st.booleans())
-def test_integral_matches_cell_reference_and_contains_iou(tracks, detections, margin, margin_px, grid, share):
+@given(box_lists, box_lists, margins, margins_px, grids, st.booleans(), tunings)
+def test_integral_matches_cell_reference_and_contains_iou(tracks, detections, margin, margin_px, grid, share,
+                                                          tune):
     frame = make_frame()
-    integral = integral_stage(margin, margin_px, *grid, share=share).candidates(
-        boxes_array(tracks), dets(detections), frame)
+    with tuning(*tune):
+        integral = integral_stage(margin, margin_px, *grid, share=share).candidates(
+            boxes_array(tracks), dets(detections), frame)
     iou = iou_stage(margin, margin_px).candidates(boxes_array(tracks), dets(detections), frame)
     check_well_formed(integral, len(tracks), len(detections))
     got = pairs(integral)
@@ -161,12 +179,13 @@ def test_integral_matches_cell_reference_and_contains_iou(tracks, detections, ma
 
 
 @SETTINGS
-@given(box_lists, box_lists, margins, grids)
-def test_sharing_regions_changes_nothing(tracks, detections, margin, grid):
+@given(box_lists, box_lists, margins, grids, st.sampled_from([5, 1 << 17]))
+def test_sharing_regions_changes_nothing(tracks, detections, margin, grid, chunk):
     # Many tracks on few distinct cell regions: duplicate the track list so regions repeat.
     tb = boxes_array(tracks + tracks[::-1])
-    a = integral_stage(margin, 0.0, *grid, share=True).candidates(tb, dets(detections), make_frame())
-    b = integral_stage(margin, 0.0, *grid, share=False).candidates(tb, dets(detections), make_frame())
+    with tuning(chunk, 0):
+        a = integral_stage(margin, 0.0, *grid, share=True).candidates(tb, dets(detections), make_frame())
+        b = integral_stage(margin, 0.0, *grid, share=False).candidates(tb, dets(detections), make_frame())
     assert np.array_equal(a.track_idx, b.track_idx) and np.array_equal(a.det_idx, b.det_idx)
 
 

@@ -76,7 +76,8 @@ class NoBlocking(BlockingStage):
         return Candidates.dense(len(track_boxes), len(detections))
 
 
-_IOU_CHUNK = 1 << 17  # booleans per chunk of the pairwise test: a chunk's masks stay in cache
+_IOU_CHUNK = 1 << 17  # pairs per chunk of the pairwise tests: a chunk's arrays stay in cache
+_SHARE_MIN_PAIRS = 1 << 17  # integral: share region answers only from this many (track, det) pairs
 
 
 class IoUBlocking(BlockingStage):
@@ -163,19 +164,28 @@ class IntegralBlocking(BlockingStage):
             corners[bad] = 0  # I(-1, -1) is all zeros: no candidates
 
         share = False
-        if p.share_regions and n_t > 1:
+        if p.share_regions and n_t * n_d >= _SHARE_MIN_PAIRS:
             # Tracks snapped to the same cells get the same answer: look each region up once, when
-            # that at least halves the lookups (otherwise spreading the answers costs more).
+            # that at least halves the lookups (below that, or on small frames, spreading the
+            # answers back to the tracks costs more than it saves).
             key = ((y2 * n_rows + y1) * m_cols + x2) * m_cols + x1
             key[bad] = -1
             _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
             share = 2 * first.size <= n_t
             if share:
                 corners = corners[first]
-        g = flat[corners]  # (R, 4, D)
-        # Unsigned wrap-around is harmless: the true count lies in [0, M*N] and the dtype holds M*N.
-        hit = (g[:, 0] + g[:, 1]) != (g[:, 2] + g[:, 3])
-        r, d = np.divmod(np.flatnonzero(hit), n_d)
+        # Regions in chunks whose (rows, 4, D) gathers stay cache-resident, as in `iou`.
+        rows = max(1, _IOU_CHUNK // n_d)
+        found = []
+        for s in range(0, corners.shape[0], rows):
+            g = flat[corners[s:s + rows]]  # (rows, 4, D): I at the four corners of each region
+            # Unsigned wrap-around is harmless: the true count is in [0, M*N] and the dtype holds M*N.
+            hit = (g[:, 0] + g[:, 1]) != (g[:, 2] + g[:, 3])
+            nz = np.flatnonzero(hit)
+            if s:
+                nz += s * n_d
+            found.append(nz)
+        r, d = np.divmod(found[0] if len(found) == 1 else np.concatenate(found), n_d)
         if not share:
             return Candidates(r, d, n_t, n_d)
         return _expand(r, d, inverse.reshape(-1), first.size, n_t, n_d)
