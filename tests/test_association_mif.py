@@ -109,3 +109,19 @@ def test_only_candidate_pairs_are_considered():
     sparse = Candidates(np.array([1], dtype=np.intp), np.array([1], dtype=np.intp), 2, 2)
     prob = AssociationInput(prob.frame, prob.tracks, prob.track_boxes, prob.detections, sparse, None, 4, None)
     assert pairs(a.associate(prob)) == {(1, 1)}
+
+
+def test_shortcut_solver_agrees_with_solve_sparse():
+    from mifkit.assignment import solve_sparse
+    from mifkit_plugins.association import _solve
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        nt, nd = rng.integers(1, 8, 2)
+        c = Candidates.dense(int(nt), int(nd))
+        keep = rng.random(len(c)) < 0.25
+        t, d = c.track_idx[keep], c.det_idx[keep]
+        cost = rng.random(len(t)) * 0.7
+        got = _solve(int(nt), int(nd), t, d, cost, 0.7)
+        want = solve_sparse(int(nt), int(nd), t, d, cost, 0.7)
+        assert set(zip(*map(list, got))) == set(zip(*map(list, want)))

@@ -61,6 +61,20 @@ def chi2_gate(dof: int, probability: float) -> float:
     return float(chdtri(dof, 1.0 - probability))
 
 
+def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.ndarray,
+           max_cost: float) -> tuple[np.ndarray, np.ndarray]:
+    """`solve_sparse` over pairs that all satisfy cost <= max_cost, with a shortcut for the common case.
+
+    When no track and no detection occurs in two pairs, the pairs already are the optimal matching
+    (each one is worth taking on its own), so they are returned as they are (`t` is sorted, being a
+    selection of the candidates in (track, detection) order) without the solver's set-up."""
+    if len(t) == 0:
+        return _EMPTY, _EMPTY
+    if len(t) == 1 or ((t[1:] != t[:-1]).all() and np.bincount(d, minlength=n_dets).max() <= 1):
+        return t, d
+    return solve_sparse(n_tracks, n_dets, t, d, cost, max_cost)
+
+
 @dataclass(frozen=True)
 class MifParams:
     high_score: float = param(0.5, "detections scoring at least this take part in round 1 and may start tracks")
@@ -139,7 +153,7 @@ class MifAssociation(AssociationStage):
                 allowed &= (md <= gate) | (problem.tracks.hits[t_idx] < p.gate_min_hits)
             max_cost = 1.0 - p.min_iou
         sel = np.flatnonzero(allowed)
-        rows, cols = solve_sparse(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], max_cost)
+        rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], max_cost)
         out_rows, out_cols = [rows], [cols]
         free_t = np.ones(c.n_tracks, dtype=bool)
         free_t[rows] = False
@@ -152,8 +166,8 @@ class MifAssociation(AssociationStage):
             allowed = ~pair_high & (free_t & recent)[t_idx] & (iou >= p.low_min_iou)
             sel = np.flatnonzero(allowed)
             if len(sel):
-                rows, cols = solve_sparse(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel],
-                                          1.0 - p.low_min_iou)
+                rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel],
+                                    1.0 - p.low_min_iou)
                 out_rows.append(rows)
                 out_cols.append(cols)
                 free_t[rows] = False
@@ -167,7 +181,7 @@ class MifAssociation(AssociationStage):
                 allowed = pair_high & lost[t_idx] & free_d[d_idx] & (md <= gate)
                 sel = np.flatnonzero(allowed)
                 if len(sel):
-                    rows, cols = solve_sparse(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], md[sel] / gate, 1.0)
+                    rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], md[sel] / gate, 1.0)
                     out_rows.append(rows)
                     out_cols.append(cols)
 

@@ -120,7 +120,10 @@ class BatchKalman:
         new_mean = mean @ G.T
         if b is not None:
             new_mean += b
-        new_cov = G @ cov @ G.T
+        # G P G^T: the right product as one (T*8, 8) x (8, 8) GEMM, then a broadcast left product
+        # (about 2x faster than `G @ cov @ G.T` on small batches)
+        n = cov.shape[0]
+        new_cov = np.matmul(G, (cov.reshape(n * SDIM, SDIM) @ G.T).reshape(n, SDIM, SDIM))
         new_cov *= self.alpha
         if Q_unit is None:
             new_cov[:, _DIAG8, _DIAG8] += h2[:, None] * self.q_unit
