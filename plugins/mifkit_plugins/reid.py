@@ -42,22 +42,28 @@ class ReIDParams:
     num_threads: int | None = param(None, "torch CPU threads (process-wide torch.set_num_threads); "
                                           "null = leave torch's setting alone", ge=1)
     device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
+    input_size: tuple[int, int] | None = param(
+        None, "crop size [height, width] fed to the model; null = the size it was trained with "
+              "(OSNet 256x128, the paper model 128x64). Smaller is faster and less accurate")
 
 
 _CACHE: dict[tuple, object] = {}
 _LOCK = threading.Lock()
 
 
-def get_extractor(model: str, weights: str | None, device: str, batch_size: int):
+def get_extractor(model: str, weights: str | None, device: str, batch_size: int,
+                  input_size: tuple[int, int] | None = None):
     """The process-wide `ReidExtractor` for these settings (loaded on first use)."""
     resolved = str(Path(weights).expanduser().resolve()) if weights is not None else None
-    key = (model, resolved, device, int(batch_size))
+    key = (model, resolved, device, int(batch_size), None if input_size is None else tuple(input_size))
     with _LOCK:
         ex = _CACHE.get(key)
         if ex is None:
             from mifkit.reid.extract import ReidExtractor
 
             ex = ReidExtractor(model, resolved, device=device, batch_size=batch_size)
+            if input_size is not None:
+                ex.input_size = (int(input_size[0]), int(input_size[1]))
             _CACHE[key] = ex
     return ex
 
@@ -78,7 +84,13 @@ class _ExtractorReID(ReIDStage):
             import torch
 
             torch.set_num_threads(int(params.num_threads))
-        self.extractor = get_extractor(self.model, params.weights, params.device, params.batch_size)
+        if params.input_size is not None and min(params.input_size) < 16:
+            from mifkit.errors import MifkitError
+
+            raise MifkitError(f"input_size must be at least 16 x 16 pixels, got {list(params.input_size)}",
+                              key="reid.params.input_size")
+        self.extractor = get_extractor(self.model, params.weights, params.device, params.batch_size,
+                                       params.input_size)
         self.crops = 0
         self.degenerate = 0
 

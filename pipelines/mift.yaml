@@ -1,0 +1,30 @@
+# The full MIFT tracker (paper Sec. 3): motion integration (MI Kalman + ECC camera warp), the 3D
+# integral-image blocking, ReID features fused adaptively per candidate pair (Eq. 8-9) and the
+# combined cost d = w d_m + (1 - w) d_a, w = miss_rate ** time_gap (Eq. cost).
+#   mifkit run pipelines/mift.yaml --data examples/data/TUD-Campus --out runs/demo
+# ReID: the pretrained OSNet x0.25 shipped in the package. The paper's own model (reid: mifnet,
+# checkpoint mifkit/weights/mifnet_market.pt) replaces it once that checkpoint ships; until then
+# mift_mifnet.yaml is the paper-model variant. See docs/appearance.md.
+name: mift
+description: MIFT - MI motion + ECC, integral blocking, adaptive appearance fusion, combined motion/appearance cost.
+extends: mi.yaml
+camera:
+  use: ecc
+blocking:
+  use: integral
+  params: {margin: 1.0}
+reid:
+  use: osnet
+appearance:
+  use: fusion
+association:
+  use: mift
+  params:
+    miss_rate: 0.9
+    appearance_gate: 0.25
+lifecycle:
+  params:
+    # mi.yaml fills gaps of up to 20 frames by interpolation; with appearance a track is re-found
+    # after long gaps far from where it was lost, and on TUD the straight-line fill is mostly false
+    # positives, so MIFT leaves gaps open (see docs/appearance.md)
+    interpolate_max_gap: 0

@@ -1,0 +1,121 @@
+"""Association stage `mift`: the paper's combined motion + appearance cost (Sec. 3.4, Eq. cost).
+
+    w = miss_rate ** time_gap          time_gap = frames the track has been lost (0: matched last frame)
+    d = w d_m + (1 - w) d_a            d_a = the appearance stage's cosine distance (fused history)
+
+`time_gap` follows Algorithm 1: the lost length L_k is reset to 0 when a track is assigned and grows
+by one per missed frame, so a track matched in the previous frame is judged by motion alone and the
+appearance term takes over the longer the track has been lost (its predicted position drifts).
+
+d_m is either 1 - IoU of the predicted box (`motion_cost: iou`, on the same [0, 1] scale as a cosine
+distance) or the squared Mahalanobis distance divided by its chi-square gate (`mahalanobis`, also
+1 at the gate). Pairs are impossible when outside the appearance gate, the Mahalanobis gate (tracks
+with at least `gate_min_hits` matches) or, for tracks matched in the previous frame, below
+`min_iou`; the assignment is solved over the candidate graph with `max_cost` as the limit. A second
+round (ByteTrack's) gives low-score detections to the still-unmatched tracks of the previous frame
+by IoU alone. Without an appearance distance the stage is the same rounds with w = 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Literal
+
+import numpy as np
+
+from mifkit.assignment import solve_sparse
+from mifkit.geometry import pair_iou
+from mifkit.params import param
+from mifkit.plugins import hookimpl
+from mifkit.stages import AssociationInput, AssociationStage, Matches
+
+_EMPTY = np.zeros(0, dtype=np.intp)
+
+
+@lru_cache(maxsize=None)
+def _chi2_gate(dof: int, probability: float) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(probability, dof))
+
+
+@dataclass(frozen=True)
+class MiftParams:
+    motion_cost: Literal["iou", "mahalanobis"] = param(
+        "iou", "d_m of the combined cost: 1 - IoU of the predicted box, or squared Mahalanobis / chi2 gate")
+    miss_rate: float = param(0.9, "w = miss_rate ** time_gap: the weight of motion for a track lost time_gap "
+                                  "frames (1 = motion only)", gt=0.0, le=1.0)
+    appearance_gate: float = param(0.3, "pairs with a cosine appearance distance above this cannot match",
+                                   ge=0.0, le=2.0)
+    min_iou: float = param(0.2, "tracks matched in the previous frame: least IoU of a pair", ge=0.0, le=1.0)
+    gate_probability: float = param(0.99, "chi-square gate on the Mahalanobis distance (fraction of true "
+                                          "matches kept)", gt=0.0, lt=1.0)
+    gate_min_hits: int = param(3, "tracks with fewer matches are not Mahalanobis-gated", ge=0)
+    max_cost: float = param(1.0, "pairs whose combined cost exceeds this cannot match", gt=0.0)
+    high_score: float | None = param(None, "round 1 takes detections scoring at least this (null: all)")
+    low_min_iou: float = param(0.5, "round 2 (low-score detections, tracks of the previous frame): least IoU",
+                               ge=0.0, le=1.0)
+
+
+class MiftAssociation(AssociationStage):
+    """MIFT Eq. (cost): d = w d_m + (1 - w) d_a with w = miss_rate ** time_gap, gated, over the candidate graph."""
+
+    name = "mift"
+    Params = MiftParams
+
+    def weights(self, problem: AssociationInput) -> np.ndarray:
+        """(P,) motion weight w of each candidate pair."""
+        gap = problem.tracks.time_since_update[problem.candidates.track_idx] - 1
+        return np.power(self.params.miss_rate, np.maximum(gap, 0).astype(np.float64))
+
+    def associate(self, problem: AssociationInput) -> Matches:
+        p = self.params
+        c = problem.candidates
+        if len(c) == 0:
+            return Matches(_EMPTY, _EMPTY)
+        t_idx, d_idx = c.track_idx, c.det_idx
+        iou = pair_iou(problem.track_boxes[t_idx], problem.detections.boxes[d_idx])
+        md = problem.motion_distance
+        tracked = problem.tracks.time_since_update[t_idx] <= 1
+        high_det = np.ones(c.n_dets, dtype=bool) if p.high_score is None else \
+            problem.detections.scores >= p.high_score
+        pair_high = high_det[d_idx]
+
+        # where a pair may match: overlapping the predicted box, or, for a lost track, anywhere inside
+        # the Mahalanobis gate (its covariance has grown with every missed frame)
+        near = iou >= p.min_iou
+        if md is not None:
+            gate = _chi2_gate(problem.motion_dof, p.gate_probability)
+            near |= ~tracked & (md <= gate) & (problem.tracks.hits[t_idx] >= p.gate_min_hits)
+        allowed = pair_high & near
+        if p.motion_cost == "mahalanobis" and md is not None:
+            d_m = np.minimum(md / gate, 1.0)
+        else:
+            d_m = 1.0 - iou
+        if problem.appearance_distance is not None:
+            d_a = problem.appearance_distance
+            w = self.weights(problem)
+            cost = w * d_m + (1.0 - w) * d_a
+            allowed &= d_a <= p.appearance_gate
+        else:
+            cost = d_m
+        allowed &= cost <= p.max_cost
+        sel = np.flatnonzero(allowed)
+        rows, cols = solve_sparse(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], p.max_cost)
+        if p.high_score is None or high_det.all():
+            return Matches(rows, cols)
+
+        free_t = np.ones(c.n_tracks, dtype=bool)
+        free_t[rows] = False
+        allowed = ~pair_high & free_t[t_idx] & tracked & (iou >= p.low_min_iou)
+        sel = np.flatnonzero(allowed)
+        if len(sel) == 0:
+            return Matches(rows, cols)
+        r2, c2 = solve_sparse(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel], 1.0 - p.low_min_iou)
+        return Matches(np.concatenate([rows, r2]), np.concatenate([cols, c2]))
+
+
+@hookimpl
+def register_stages():
+    return [MiftAssociation]
