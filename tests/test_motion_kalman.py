@@ -124,12 +124,12 @@ def test_state_warp_matches_box_warp_and_moves_covariance():
     # kalman_ecc prior = J (alpha F P F^T + Q) J^T
     m = KalmanEccMotion(KalmanParams(), SEQ)
     st = m.init_state(boxes, frame(1))
-    P0, x0 = st["cov"].copy(), st["mean"].copy()
+    P0, x0 = m.full_covariance(st).copy(), st["mean"].copy()
     m.predict(st, frame(2, A))
     F = transition(m.params.dt)
     Q = m.kf.process_noise(x0)
     want = J @ (m.params.alpha * F @ P0 @ F.T + Q) @ J.T
-    np.testing.assert_allclose(st["cov"], want, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(m.full_covariance(st), want, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(st["mean"], x0 @ F.T @ J.T + b, atol=1e-9)
 
 
@@ -193,3 +193,40 @@ def test_update_reuses_the_frames_innovation_inverse():
     b.update(sb, np.array([1]), dets.boxes[[1]], frame(2))
     np.testing.assert_allclose(sa["mean"], sb["mean"])
     np.testing.assert_allclose(sa["cov"], sb["cov"])
+
+
+def run_filter(m, boxes, warps, seed):
+    rng = np.random.default_rng(seed)
+    st = m.init_state(boxes, frame(1))
+    out = []
+    from mifkit.stages import Candidates, Detections
+
+    for f, A in enumerate(warps, start=2):
+        m.predict(st, frame(f, A))
+        dets = Detections(m.boxes(st) + rng.normal(0, 2.0, (len(boxes), 4)), np.ones(len(boxes)))
+        d = m.distance(st, Candidates.dense(len(boxes), len(boxes)), dets)
+        rows = np.flatnonzero(rng.random(len(boxes)) < 0.6)
+        if len(rows):
+            m.update(st, rows, dets.boxes[rows], frame(f))
+        out.append((st["mean"].copy(), m.full_covariance(st).copy(), d))
+    return out
+
+
+@pytest.mark.parametrize("cls, params", [(KalmanMotion, KalmanParams()), (KalmanEccMotion, KalmanParams()),
+                                         (MIMotion, MIParams())])
+def test_compact_form_equals_the_full_filter_and_switches_on_affine_warps(cls, params):
+    rng = np.random.default_rng(11)
+    boxes = np.array([[100.0, 200.0, 140.0, 300.0], [500.0, 100.0, 560.0, 260.0], [900.0, 500.0, 930.0, 580.0]])
+    warps = [similarity(1 + rng.normal(0, 0.01), rng.normal(0, 0.01), *rng.normal(0, 5, 2)) for _ in range(25)]
+    affine = similarity(1.0, 0.01, 3.0, 1.0)
+    affine[0, 1] += 0.02  # shear: not a similarity
+    warps[15] = affine
+    fast, full = cls(params, SEQ), cls(params, SEQ)
+    full.compact = False
+    a = run_filter(fast, boxes, warps, 2)
+    b = run_filter(full, boxes, warps, 2)
+    assert not fast.compact or cls is KalmanMotion  # kalman ignores warps: stays compact
+    for (ma, pa, da), (mb, pb, db) in zip(a, b):
+        np.testing.assert_allclose(ma, mb, rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(pa, pb, rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(da, db, rtol=1e-8)

@@ -21,7 +21,9 @@ import numpy as np
 from mifkit.params import param
 from mifkit.stages import Candidates, Detections, Frame, MotionStage, TrackColumns
 
-from .kalman_core import NDIM, BatchKalman, boxes_to_z, state_to_boxes, transition
+from .kalman_core import (NDIM, BatchKalman, boxes_to_z, expand_compact, initiate_compact, innovation_compact,
+                          mahalanobis_compact, predict_compact, similarity_scale, state_to_boxes, transition,
+                          update_compact)
 from .warp import intension, state_warp
 
 
@@ -50,40 +52,78 @@ class KalmanMotion(MotionStage):
         super().__init__(params, sequence)
         self.kf = BatchKalman(params.dt, params.alpha, params.std_position, params.std_velocity,
                               params.std_measurement, params.std_init_velocity, params.init_position_factor)
-        self._S_inv: np.ndarray | None = None  # innovation inverses of the current frame's priors
+        # Compact covariance form (see kalman_core): exact while every warp is a similarity; the first
+        # other warp switches this sequence's tracks to the full 8x8 filter.
+        self.compact = True
+        self._S: np.ndarray | None = None  # this frame's S^-1 (full) or scalar s (compact), per track
 
     def init_state(self, boxes: np.ndarray, frame: Frame) -> TrackColumns:
-        mean, cov = self.kf.initiate(boxes)
+        if self.compact:
+            mean, cov = initiate_compact(self.kf, boxes)
+        else:
+            mean, cov = self.kf.initiate(boxes)
         return {"mean": mean, "cov": cov}
 
-    def prior_model(self, frame: Frame) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
-        """(G, b, Q_unit) of this frame's prior; None entries mean F, no offset, the diagonal Q."""
-        return None, None, None
+    def prior_model(self, frame: Frame) -> tuple[float, np.ndarray | None]:
+        """(step, warp) of this frame's prior: position += step * velocity, then the warp (None: none)."""
+        return self.params.dt, None
 
     def predict(self, state: TrackColumns, frame: Frame) -> None:
-        G, b, Q_unit = self.prior_model(frame)
-        state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], G, b, Q_unit)
-        self._S_inv = None
+        step, A = self.prior_model(frame)
+        F = self.kf.F if step == self.params.dt else transition(step)
+        self._S = None
+        if A is None:
+            if self.compact:
+                state["mean"], state["cov"] = predict_compact(self.kf, state["mean"], state["cov"], F, None, step, 1.0)
+            else:
+                state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], F)
+            return
+        scale = similarity_scale(A)
+        if scale is None and self.compact:
+            self.compact = False
+            state["cov"] = expand_compact(state["cov"])
+        J, b = state_warp(A)
+        G = J @ F  # warp(F s) = J F s + b
+        if self.compact:
+            state["mean"], state["cov"] = predict_compact(self.kf, state["mean"], state["cov"], G, b, step,
+                                                          scale * scale)
+        else:  # J (alpha F P F^T + Q) J^T = alpha G P G^T + J Q J^T
+            state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], G, b,
+                                                          J @ self.kf.Q_unit @ J.T)
 
     def boxes(self, state: TrackColumns) -> np.ndarray:
         return state_to_boxes(state["mean"])
 
-    def _innovation_inverse(self, state: TrackColumns) -> np.ndarray:
-        S_inv = self._S_inv
-        if S_inv is None or S_inv.shape[0] != state["mean"].shape[0]:
-            S_inv = self._S_inv = self.kf.innovation_inverse(state["mean"], state["cov"])
-        return S_inv
+    def _innovation(self, state: TrackColumns) -> np.ndarray:
+        S = self._S
+        if S is None or S.shape[0] != state["mean"].shape[0]:
+            if self.compact:
+                S = innovation_compact(self.kf, state["mean"], state["cov"])
+            else:
+                S = self.kf.innovation_inverse(state["mean"], state["cov"])
+            self._S = S
+        return S
 
     def distance(self, state: TrackColumns, candidates: Candidates, detections: Detections) -> np.ndarray:
         z = boxes_to_z(detections.boxes[candidates.det_idx])
-        return self.kf.mahalanobis_with(self._innovation_inverse(state), state["mean"], candidates.track_idx, z)
+        S = self._innovation(state)
+        if self.compact:
+            return mahalanobis_compact(S, state["mean"], candidates.track_idx, z)
+        return self.kf.mahalanobis_with(S, state["mean"], candidates.track_idx, z)
 
     def update(self, state: TrackColumns, rows: np.ndarray, boxes: np.ndarray, frame: Frame) -> None:
-        S_inv = self._innovation_inverse(state)[rows]
-        mean, cov = self.kf.update(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S_inv)
+        S = self._innovation(state)[rows]
+        if self.compact:
+            mean, cov = update_compact(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S)
+        else:
+            mean, cov = self.kf.update(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S)
         state["mean"][rows] = mean
         state["cov"][rows] = cov
-        self._S_inv = None  # the matched tracks' posteriors changed
+        self._S = None  # the matched tracks' posteriors changed
+
+    def full_covariance(self, state: TrackColumns) -> np.ndarray:
+        """(T, 8, 8) covariance whatever the internal form (for tests and inspection)."""
+        return expand_compact(state["cov"]) if self.compact else state["cov"]
 
 
 class KalmanEccMotion(KalmanMotion):
@@ -93,21 +133,8 @@ class KalmanEccMotion(KalmanMotion):
     Params = KalmanParams
     uses_camera_motion = True
 
-    def __init__(self, params, sequence) -> None:
-        super().__init__(params, sequence)
-        self._QF = self.kf.Q_unit
-
-    def step_matrix(self, frame: Frame, A: np.ndarray) -> np.ndarray:
-        return self.kf.F
-
-    def prior_model(self, frame: Frame):
-        A = frame.camera_warp
-        F = self.step_matrix(frame, A) if A is not None else self.kf.F
-        if A is None:
-            return F, None, None
-        J, b = state_warp(A)
-        # warp(F s) = J F s + b;  J (alpha F P F^T + Q) J^T = alpha (J F) P (J F)^T + J Q J^T
-        return J @ F, b, J @ self.kf.Q_unit @ J.T
+    def prior_model(self, frame: Frame) -> tuple[float, np.ndarray | None]:
+        return self.params.dt, frame.camera_warp
 
 
 @dataclass(frozen=True)
@@ -135,13 +162,14 @@ class MIMotion(KalmanEccMotion):
         ic = intension(A, p.ic_translation, float(self.sequence.width), float(self.sequence.height))
         return min(p.ic_gain * ic, p.ic_max)
 
-    def step_matrix(self, frame: Frame, A: np.ndarray) -> np.ndarray:
+    def prior_model(self, frame: Frame) -> tuple[float, np.ndarray | None]:
+        A = frame.camera_warp
+        if A is None:
+            return self.params.dt, None
         ic = self.intension(A)
         self.ic_sum += ic
         self.ic_count += 1
-        if ic == 0.0:
-            return self.kf.F
-        return transition(self.params.dt + ic)
+        return self.params.dt + ic, A
 
     def stats(self) -> dict[str, float | int]:
         # sums (the CLI adds stats over sequences): mean Ic = ic_sum / ic_frames

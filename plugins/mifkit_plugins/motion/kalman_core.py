@@ -81,6 +81,7 @@ class BatchKalman:
         self.q_unit = np.concatenate([np.full(NDIM, std_position ** 2), np.full(NDIM, std_velocity ** 2)])
         self.Q_unit = np.diag(self.q_unit)
         self.r_unit = std_measurement ** 2
+        self._compact_cache: dict = {}
 
     @staticmethod
     def _h2(mean: np.ndarray) -> np.ndarray:
@@ -169,3 +170,95 @@ class BatchKalman:
         new_mean = mean + (K @ innov[:, :, None])[:, :, 0]
         new_cov = cov - K @ cov[:, :NDIM, :]
         return new_mean, new_cov
+
+
+# ---------------------------------------------------------------------------- compact (shared-block) form
+#
+# With the noise model above every one of the four coordinates has the same initial variances, the
+# same Q and the same R (all proportional to h^2 of the same track), and F treats them alike. A warp
+# that is a similarity (L = s Rot, as in the MOTChallenge GMC files and ECC's euclidean mode) keeps this
+# symmetry: J (C kron I4) J^T = s^2 (C kron I4) since Rot Rot^T = I. So the 8x8 covariance is exactly
+# P = C kron I4 with C the 2x2 covariance of (position, velocity) shared by cx, cy, w and h, S is the
+# scalar (C00 + r h^2) times I4, and predict / update / Mahalanobis reduce to a few (T,) operations.
+# The stages use this form while the warps are similarities and expand to the full 8x8 filter for good
+# at the first warp that is not (`expand_compact`). Stored as (T, 3) = [C00, C01, C11].
+
+
+def initiate_compact(kf: BatchKalman, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    z = boxes_to_z(boxes)
+    mean = np.zeros((len(z), SDIM))
+    mean[:, :NDIM] = z
+    h2 = kf._h2(z)
+    c = np.zeros((len(z), 3))
+    c[:, 0] = (kf.init_position_factor * kf.std_position) ** 2 * h2
+    c[:, 2] = kf.std_init_velocity ** 2 * h2
+    return mean, c
+
+
+def predict_compact(kf: BatchKalman, mean: np.ndarray, c: np.ndarray, G: np.ndarray | None, b: np.ndarray | None,
+                    step: float, scale2: float) -> tuple[np.ndarray, np.ndarray]:
+    """s' = G s + b (G = J F_step); C' = scale2 (alpha F2 C F2^T + Q2), F2 = [[1, step], [0, 1]].
+
+    C' is linear in [C00, C01, C11]: one (T, 3) x (3, 3) product plus h^2 times the noise row."""
+    h2 = kf._h2(mean)
+    new_mean = mean @ (kf.F if G is None else G).T
+    if b is not None:
+        new_mean += b
+    key = (step, scale2)
+    cached = kf._compact_cache.get(key)
+    if cached is None:
+        a = kf.alpha * scale2
+        M = np.array([[a, 2.0 * a * step, a * step * step],
+                      [0.0, a, a * step],
+                      [0.0, 0.0, a]])
+        q = scale2 * np.array([kf.std_position ** 2, 0.0, kf.std_velocity ** 2])
+        cached = (M.T.copy(), q)
+        if len(kf._compact_cache) < 64:  # kalman / kalman_ecc reuse a few keys; mi's steps vary per frame
+            kf._compact_cache[key] = cached
+    Mt, q = cached
+    out = c @ Mt
+    out += h2[:, None] * q
+    return new_mean, out
+
+
+def innovation_compact(kf: BatchKalman, mean: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(T,) the scalar s of S = s I4."""
+    return c[:, 0] + kf.r_unit * kf._h2(mean)
+
+
+def mahalanobis_compact(s: np.ndarray, mean: np.ndarray, track_idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+    diff = z - mean[track_idx, :NDIM]
+    return np.einsum("pi,pi->p", diff, diff) / s[track_idx]
+
+
+_K_SEL = np.array([0, 0, 1])
+_C_SEL = np.array([0, 1, 1])
+
+
+def update_compact(mean: np.ndarray, c: np.ndarray, z: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman correction in the compact form: K = [C00, C01]^T / s (kron I4), P -= K H P."""
+    k = c[:, :2] / s[:, None]  # (M, 2): gains of position and velocity
+    innov = z - mean[:, :NDIM]
+    new_mean = mean + (k[:, :, None] * innov[:, None, :]).reshape(len(mean), SDIM)
+    # C00 -= k0 C00, C01 -= k0 C01, C11 -= k1 C01
+    out = c - k[:, _K_SEL] * c[:, _C_SEL]
+    return new_mean, out
+
+
+def expand_compact(c: np.ndarray) -> np.ndarray:
+    """(T, 3) [C00, C01, C11] -> (T, 8, 8) C kron I4."""
+    full = np.zeros((len(c), SDIM, SDIM))
+    i = np.arange(NDIM)
+    full[:, i, i] = c[:, 0:1]
+    full[:, i, i + NDIM] = c[:, 1:2]
+    full[:, i + NDIM, i] = c[:, 1:2]
+    full[:, i + NDIM, i + NDIM] = c[:, 2:3]
+    return full
+
+
+def similarity_scale(A: np.ndarray, tol: float = 1e-12) -> float | None:
+    """s if the 2x2 part of `A` is s times a rotation (within `tol`), else None."""
+    a00, a01, a10, a11 = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
+    if abs(a00 - a11) <= tol and abs(a01 + a10) <= tol:
+        return float(np.hypot(a00, a10))
+    return None
