@@ -5,7 +5,8 @@
         [--baseline pipelines/sort.yaml] [--repeats 3]
 
 The loop time is the runner's `loop_seconds` (the frame loop only: no file reading or writing).
-Pipeline and baseline are run alternately `repeats` times over every sequence; the best repeat of
+A plain-numpy SORT loop (`PlainSort`, no mifkit stages, same detections as the baseline) is timed
+as a second, implementation-independent reference. Pipeline and baselines are run alternately `repeats` times over every sequence; the best repeat of
 each is reported (the least disturbed by other processes on a shared machine), with the median too.
 """
 
@@ -14,9 +15,96 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
+
+
+class PlainSort:
+    """A plain-numpy SORT loop (independent of mifkit's stages): the reference for the speed ratio.
+
+    Full 8x8 constant-velocity Kalman filter batched over tracks (np.linalg.inv of S, as a textbook
+    implementation does), dense IoU matrix, lap.lapjv with a cost limit, min_hits / max_age."""
+
+    def __init__(self, min_iou: float = 0.3, max_age: int = 30, min_hits: int = 3) -> None:
+        self.min_iou, self.max_age, self.min_hits = min_iou, max_age, min_hits
+        self.F = np.eye(8)
+        self.F[:4, 4:] = np.eye(4)
+        self.H = np.eye(4, 8)
+
+    def run(self, boxes_per_frame: list[np.ndarray]) -> int:
+        import lap
+
+        from mifkit.geometry import iou_matrix
+
+        F, H = self.F, self.H
+        x = np.zeros((0, 8))
+        P = np.zeros((0, 8, 8))
+        hits = np.zeros(0, dtype=np.int64)
+        lost = np.zeros(0, dtype=np.int64)
+        reported = 0
+        for dets in boxes_per_frame:
+            h = np.maximum(x[:, 3], 1.0)
+            x = x @ F.T
+            Q = np.zeros_like(P)
+            Q[:, range(4), range(4)] = ((h / 20) ** 2)[:, None]
+            Q[:, range(4, 8), range(4, 8)] = ((h / 160) ** 2)[:, None]
+            P = F @ P @ F.T + Q
+            lost += 1
+            pred = np.concatenate([x[:, :2] - x[:, 2:4] / 2, x[:, :2] + x[:, 2:4] / 2], axis=1)
+            z = np.concatenate([(dets[:, :2] + dets[:, 2:]) / 2, dets[:, 2:] - dets[:, :2]], axis=1)
+            mr = md = np.zeros(0, dtype=np.intp)
+            if len(x) and len(dets):
+                _, col, _ = lap.lapjv(1.0 - iou_matrix(pred, dets), extend_cost=True, cost_limit=1 - self.min_iou)
+                mr = np.flatnonzero(col >= 0)
+                md = col[mr]
+            if len(mr):
+                Pm = P[mr]
+                S = Pm[:, :4, :4] + ((np.maximum(x[mr, 3], 1.0) / 20) ** 2)[:, None, None] * np.eye(4)
+                K = Pm @ H.T @ np.linalg.inv(S)
+                x[mr] += (K @ (z[md] - x[mr, :4])[:, :, None])[:, :, 0]
+                P[mr] = Pm - K @ H @ Pm
+                hits[mr] += 1
+                lost[mr] = 0
+            new = np.ones(len(dets), dtype=bool)
+            new[md] = False
+            if new.any():
+                n = int(new.sum())
+                x = np.concatenate([x, np.concatenate([z[new], np.zeros((n, 4))], axis=1)])
+                hn = np.maximum(z[new, 3], 1.0)
+                Pn = np.zeros((n, 8, 8))
+                Pn[:, range(4), range(4)] = ((hn / 10) ** 2)[:, None]
+                Pn[:, range(4, 8), range(4, 8)] = ((hn / 16) ** 2)[:, None]
+                P = np.concatenate([P, Pn])
+                hits = np.concatenate([hits, np.ones(n, dtype=np.int64)])
+                lost = np.concatenate([lost, np.zeros(n, dtype=np.int64)])
+            reported += int(((lost == 0) & (hits >= self.min_hits)).sum())
+            keep = lost <= self.max_age
+            if not keep.all():
+                x, P, hits, lost = x[keep], P[keep], hits[keep], lost[keep]
+        return reported
+
+
+def measure_plain_sort(pipeline, seq_dirs) -> tuple[int, float]:
+    """Frames and loop seconds of PlainSort over the same preprocessed detections as `pipeline`."""
+    from mifkit.io.mot import read_detections, read_seqinfo
+    from mifkit.runner import preprocess_detections
+
+    frames = 0
+    seconds = 0.0
+    for seq_dir in seq_dirs:
+        seq = read_seqinfo(seq_dir)
+        table = preprocess_detections(read_detections(seq_dir / "det" / "det.txt", seq), pipeline.detections, seq)
+        bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left")
+        per_frame = [table.boxes[bounds[f]:bounds[f + 1]] for f in range(seq.length)]
+        t0 = time.perf_counter()
+        PlainSort().run(per_frame)
+        seconds += time.perf_counter() - t0
+        frames += seq.length
+    return frames, seconds
 
 
 def measure(pipeline, registry, seq_dirs, options) -> tuple[int, float]:
@@ -52,17 +140,21 @@ def main(argv: list[str] | None = None) -> int:
     seq_dirs = find_sequences(Path(args.data))
     named = {"pipeline": resolve_pipeline(args.pipeline, registry),
              "baseline": resolve_pipeline(args.baseline, registry)}
-    fps: dict[str, list[float]] = {k: [] for k in named}
+    fps: dict[str, list[float]] = {k: [] for k in (*named, "plain_sort")}
     frames = 0
     for _ in range(max(1, args.repeats)):
         for key, pipeline in named.items():
             frames, seconds = measure(pipeline, registry, seq_dirs, options)
             fps[key].append(frames / seconds)
+        frames, seconds = measure_plain_sort(named["baseline"], seq_dirs)
+        fps["plain_sort"].append(frames / seconds)
     best = {k: max(v) for k, v in fps.items()}
-    for key, pipeline in named.items():
-        print(f"{key:<9} {pipeline.name:<12} {best[key]:8.0f} frames/s (best of {len(fps[key])}; "
+    names = {k: p.name for k, p in named.items()} | {"plain_sort": "plain-numpy SORT"}
+    for key in fps:
+        print(f"{key:<10} {names[key]:<17} {best[key]:8.0f} frames/s (best of {len(fps[key])}; "
               f"median {statistics.median(fps[key]):.0f}) over {frames} frames")
-    print(f"ratio {named['pipeline'].name}/{named['baseline'].name}: {best['pipeline'] / best['baseline']:.2f}")
+    for base in ("baseline", "plain_sort"):
+        print(f"ratio {names['pipeline']} / {names[base]}: {best['pipeline'] / best[base]:.2f}")
     return 0
 
 
