@@ -100,9 +100,11 @@ def load_ablation(path: str | Path) -> Ablation:
         label = raw.get("label")
         if not isinstance(label, str) or not label.strip():
             raise fail("every row needs a label (a non-empty string)", *key, "label")
-        if label in seen:
-            raise fail(f"duplicate label {label!r} (also row {seen[label] + 1})", *key, "label")
-        seen[label] = i
+        slug = _slug(label)
+        if slug in seen:  # the slug names the row's result folder
+            raise fail(f"duplicate label {label!r}: its result folder {slug!r} is also row {seen[slug] + 1}'s",
+                       *key, "label")
+        seen[slug] = i
         ref = raw.get("pipeline")
         if not isinstance(ref, str):
             raise fail("expected a path to a pipeline YAML (relative to this file)", *key, "pipeline")

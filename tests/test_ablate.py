@@ -83,6 +83,7 @@ def test_cli_ablate(tmp_path, capsys):
     ("rows:\n  - {label: A, pipeline: base.yaml}\n  - {label: B, pipelin: base.yaml}\n", 3, "unknown key"),
     ("rows:\n  - {label: A, pipeline: missing.yaml}\n", 2, "not found"),
     ("rows:\n  - {label: A, pipeline: base.yaml}\n  - {label: A, pipeline: base.yaml}\n", 3, "duplicate label"),
+    ("rows:\n  - {label: A b, pipeline: base.yaml}\n  - {label: a-b, pipeline: base.yaml}\n", 3, "result folder"),
     ("name: t\nrowz: []\n", 2, "unknown top-level key"),
     ("rows: []\n", 1, "non-empty list"),
     ("rows:\n  - {label: A, pipeline: base.yaml, set: [alpha]}\n", 2, "dotted.key=value"),
