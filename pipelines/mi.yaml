@@ -16,7 +16,7 @@ blocking:
 association:
   use: mif
   params:
-    high_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
+    high_score_per_detector: {DPM: 0.3, FRCNN: 0.6, SDP: 0.6}
     min_iou: 0.3
     low_min_iou: 0.5
 lifecycle:
@@ -25,5 +25,5 @@ lifecycle:
     min_hits: 3
     max_age: 60          # frames a lost track is kept (matched again by IoU of its prediction)
     min_length: 5
-    min_birth_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
+    min_birth_score_per_detector: {DPM: 0.3, FRCNN: 0.6, SDP: 0.6}
     interpolate_max_gap: 40   # post-processing, not in the paper: see docs/motion.md
