@@ -207,6 +207,7 @@ def run(frames, layout: str, sizes, repeats: int, seed: int) -> list[dict]:
             row[f"{name}_cost"] = float(np.median(s[:, 1]))
             row[f"{name}_assign"] = float(np.median(s[:, 2]))
             row[f"{name}_total"] = float(np.median(s[:, 3]))
+            row[f"{name}_blocking_min"] = float(np.min(s[:, 0]))  # least disturbed frame, for the noise
         for key in counts[0]:
             row[key] = float(np.median([c[key] for c in counts]))
         results.append(row)
@@ -271,13 +272,18 @@ def table(rows: list[dict]) -> str:
 
 def breakdown(rows: list[dict]) -> str:
     head = ("| N | iou: blocking / cost / assign | integral: blocking / cost / assign | none: blocking / cost / assign "
-            "| integral without region sharing: blocking | matched |")
+            "| integral without region sharing: blocking | blocking iou / integral, fastest frames | matched |")
     lines = [head, "|" + "|".join(["---"] * (head.count("|") - 1)) + "|"]
     for r in rows:
         parts = [str(r["n"])]
         for name in ("iou", "integral", "none"):
             parts.append(" / ".join(fmt(r[f"{name}_{k}"]) for k in ("blocking", "cost", "assign")))
         parts.append(fmt(r["integral_noshare_blocking"]))
+        if "iou_blocking_min" in r:
+            parts.append(f"{fmt(r['iou_blocking_min'])} / {fmt(r['integral_blocking_min'])} = "
+                         f"{r['iou_blocking_min'] / r['integral_blocking_min']:.2f}x")
+        else:
+            parts.append("-")
         parts.append(f"{r['matched_integral']:.0f}")
         lines.append("| " + " | ".join(parts) + " |")
     return "\n".join(lines)
@@ -296,7 +302,10 @@ def plot(results: dict[str, list[dict]], path: Path) -> None:
         n = [r["n"] for r in rows]
         for name in ("iou", "integral"):
             axes[0].plot(n, [r[f"{name}_blocking"] for r in rows], style[layout], marker="o", ms=3,
-                         color=colour[name], label=f"{name}_blocking ({layout})")
+                         color=colour[name], label=f"{name} ({layout})")
+        if layout == "mosaic":
+            axes[0].plot(n, [r["integral_noshare_blocking"] for r in rows], "--", lw=0.8, color=colour["integral"],
+                         label="integral, no region sharing (mosaic)")
         for name in ("none", "iou", "integral"):
             axes[1].plot(n, [r[f"{name}_total"] for r in rows], style[layout], marker="o", ms=3,
                          color=colour[name], label=f"{name} ({layout})")
@@ -325,6 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--plot", type=Path, default=REPO / "docs" / "figures" / "blocking_speed.png")
     ap.add_argument("--json", type=Path, default=None, help="also write the raw medians here")
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="print the tables and draw the plot from a file written by --json, without timing")
     ap.add_argument("--margins", action="store_true",
                     help="only print the margin statistics from MOT17 gt that chose the default margin")
     args = ap.parse_args(argv)
@@ -332,13 +343,16 @@ def main(argv: list[str] | None = None) -> int:
         print(margin_stats(args.data))
         return 0
 
-    frames = load_gt_frames(args.data)
-    layouts = ("mosaic", "crowd") if args.layout == "both" else (args.layout,)
-    results = {}
-    for layout in layouts:
-        results[layout] = run(frames, layout, args.sizes, args.repeats, args.seed)
-    print(f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}; "
-          f"{args.repeats} frames per N; times in ms per frame (median); ratios = other / integral\n")
+    if args.from_json:
+        results = json.loads(args.from_json.read_text())
+    else:
+        frames = load_gt_frames(args.data)
+        layouts = ("mosaic", "crowd") if args.layout == "both" else (args.layout,)
+        results = {}
+        for layout in layouts:
+            results[layout] = run(frames, layout, args.sizes, args.repeats, args.seed)
+        print(f"numpy {np.__version__}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}; "
+              f"{args.repeats} frames per N; times in ms per frame (median); ratios = other / integral\n")
     for layout, rows in results.items():
         print(f"### {layout}\n\n{table(rows)}\n\n{breakdown(rows)}\n")
     plot(results, args.plot)

@@ -158,10 +158,12 @@ class IntegralBlocking(BlockingStage):
         x1, y1, x2, y2, bad = _cells(rx1, ry1, rx2, ry2, sx, sy, m_cols, n_rows)
         stride = m_cols + 1
         lo, hi = y1 * stride, (y2 + 1) * stride
-        # Eq. 7 as (I(x2, y2) + I(x1-1, y1-1)) - (I(x2, y1-1) + I(x1-1, y2)): four rows, one gather.
-        corners = np.stack((hi + x2 + 1, lo + x1, lo + x2 + 1, hi + x1), axis=1)
+        # Eq. 7 as (I(x2, y2) + I(x1-1, y1-1)) - (I(x2, y1-1) + I(x1-1, y2)): the flat rows of the
+        # four corners of every region.
+        corners = [hi + x2 + 1, lo + x1, lo + x2 + 1, hi + x1]
         if bad.any():
-            corners[bad] = 0  # I(-1, -1) is all zeros: no candidates
+            for c in corners:
+                c[bad] = 0  # I(-1, -1) is all zeros: no candidates
 
         share = False
         if p.share_regions and n_t * n_d >= _SHARE_MIN_PAIRS:
@@ -171,24 +173,18 @@ class IntegralBlocking(BlockingStage):
             key = ((y2 * n_rows + y1) * m_cols + x2) * m_cols + x1
             key[bad] = -1
             _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+            inverse = inverse.reshape(-1)
             share = 2 * first.size <= n_t
             if share:
-                corners = corners[first]
-        # Regions in chunks whose (rows, 4, D) gathers stay cache-resident, as in `iou`.
-        rows = max(1, _IOU_CHUNK // n_d)
-        found = []
-        for s in range(0, corners.shape[0], rows):
-            g = flat[corners[s:s + rows]]  # (rows, 4, D): I at the four corners of each region
-            # Unsigned wrap-around is harmless: the true count is in [0, M*N] and the dtype holds M*N.
-            hit = (g[:, 0] + g[:, 1]) != (g[:, 2] + g[:, 3])
-            nz = np.flatnonzero(hit)
-            if s:
-                nz += s * n_d
-            found.append(nz)
-        r, d = np.divmod(found[0] if len(found) == 1 else np.concatenate(found), n_d)
+                corners = [c[first] for c in corners]
         if not share:
-            return Candidates(r, d, n_t, n_d)
-        return _expand(r, d, inverse.reshape(-1), first.size, n_t, n_d)
+            found = [_offset(np.flatnonzero(hit), start, n_d) for start, hit in _query(flat, corners, n_d)]
+            t, d = np.divmod(_cat(found), n_d)
+            return Candidates(t, d, n_t, n_d)
+        found = [_offset(np.flatnonzero(hit), start, n_d) for start, hit in _query(flat, corners, n_d)]
+        r, d = np.divmod(_cat(found), n_d)  # (region, detection) pairs, sorted by region
+        per_region = np.bincount(r, minlength=first.size)
+        return _expand(d, per_region, per_region[inverse], inverse, n_t, n_d)
 
     @staticmethod
     def integral_image(dx1: np.ndarray, dy1: np.ndarray, dx2: np.ndarray, dy2: np.ndarray, sx: float,
@@ -229,12 +225,40 @@ def _grid_extent(frame: Frame, dx2: np.ndarray, dy2: np.ndarray) -> tuple[float,
     return (width if width > 0 else max(ext_w, 1.0)), (height if height > 0 else max(ext_h, 1.0))
 
 
-def _expand(r: np.ndarray, d: np.ndarray, inverse: np.ndarray, n_regions: int, n_t: int,
+def _query(flat: np.ndarray, corners: list[np.ndarray], n_d: int):
+    """Eq. 7 for regions in chunks whose (rows, D) gathers stay cache-resident, as in `iou`.
+
+    Yields (first region of the chunk, (rows, D) bool: detection d has a cell in the region).
+    """
+    c0, c1, c2, c3 = corners
+    rows = max(1, _IOU_CHUNK // n_d)
+    for s in range(0, c0.shape[0], rows):
+        e = s + rows
+        # Unsigned wrap-around is harmless: the true count is in [0, M*N] and the dtype holds M*N.
+        a = np.take(flat, c0[s:e], axis=0)
+        a += np.take(flat, c1[s:e], axis=0)
+        b = np.take(flat, c2[s:e], axis=0)
+        b += np.take(flat, c3[s:e], axis=0)
+        yield s, a != b
+
+
+def _offset(flat_idx: np.ndarray, first_row: int, n_d: int) -> np.ndarray:
+    if first_row:
+        flat_idx += first_row * n_d
+    return flat_idx
+
+
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def _expand(d: np.ndarray, per_region: np.ndarray, count: np.ndarray, inverse: np.ndarray, n_t: int,
             n_d: int) -> Candidates:
-    """Pairs (region, det) sorted by region -> pairs (track, det) sorted by track: one ragged gather."""
-    per_region = np.bincount(r, minlength=n_regions)
+    """Detections d of each region (sorted by region) -> pairs (track, det) sorted by track: a ragged gather.
+
+    `per_region` counts the detections of each region, `count` those of each track's region.
+    """
     region_start = np.cumsum(per_region) - per_region
-    count = per_region[inverse]
     total = int(count.sum())
     track = np.repeat(np.arange(n_t, dtype=np.intp), count)
     out_start = np.cumsum(count) - count
