@@ -116,12 +116,15 @@ def test_shortcut_solver_agrees_with_solve_sparse():
     from mifkit_plugins.association import _solve
 
     rng = np.random.default_rng(5)
-    for _ in range(200):
+    for i in range(600):
         nt, nd = rng.integers(1, 8, 2)
         c = Candidates.dense(int(nt), int(nd))
-        keep = rng.random(len(c)) < 0.25
+        keep = rng.random(len(c)) < (0.15, 0.4, 0.8)[i % 3]
         t, d = c.track_idx[keep], c.det_idx[keep]
         cost = rng.random(len(t)) * 0.7
         got = _solve(int(nt), int(nd), t, d, cost, 0.7)
         want = solve_sparse(int(nt), int(nd), t, d, cost, 0.7)
-        assert set(zip(*map(list, got))) == set(zip(*map(list, want)))
+        got_pairs = set(zip(*map(list, got)))
+        want_pairs = set(zip(*map(list, want)))
+        assert got_pairs == want_pairs
+        assert list(got[0]) == sorted(got[0])  # rows sorted, like solve_sparse

@@ -230,3 +230,14 @@ def test_compact_form_equals_the_full_filter_and_switches_on_affine_warps(cls, p
         np.testing.assert_allclose(ma, mb, rtol=1e-9, atol=1e-7)
         np.testing.assert_allclose(pa, pb, rtol=1e-9, atol=1e-7)
         np.testing.assert_allclose(da, db, rtol=1e-8)
+
+
+def test_warped_transition_is_J_times_F():
+    from mifkit_plugins.motion.warp import warped_transition
+
+    A = np.array([[1.01, 0.02, 5.0], [-0.03, 0.98, -2.0]])
+    for step in (0.15, 0.9):
+        G, b = warped_transition(A, step)
+        J, bj = state_warp(A)
+        np.testing.assert_allclose(G, J @ transition(step), atol=1e-15)
+        np.testing.assert_allclose(b, bj)

@@ -65,13 +65,34 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
            max_cost: float) -> tuple[np.ndarray, np.ndarray]:
     """`solve_sparse` over pairs that all satisfy cost <= max_cost, with a shortcut for the common case.
 
-    When no track and no detection occurs in two pairs, the pairs already are the optimal matching
-    (each one is worth taking on its own), so they are returned as they are (`t` is sorted, being a
-    selection of the candidates in (track, detection) order) without the solver's set-up."""
-    if len(t) == 0:
+    Every allowed pair is worth ``max_cost - cost >= 0`` against leaving both ends unmatched, so the
+    sum over tracks of (max_cost - the track's cheapest cost) bounds the worth of any matching. When
+    the tracks' cheapest pairs use distinct detections, taking them all reaches that bound: it is an
+    optimal matching, found without the solver (the same argument `solve_sparse` makes after its own
+    set-up; ties go to the lowest detection, as there). `t` is sorted, being a selection of the
+    candidates in (track, detection) order."""
+    n = len(t)
+    if n == 0:
         return _EMPTY, _EMPTY
-    if len(t) == 1 or ((t[1:] != t[:-1]).all() and np.bincount(d, minlength=n_dets).max() <= 1):
+    if n == 1:
         return t, d
+    new_track = np.empty(n, dtype=bool)
+    new_track[0] = True
+    np.not_equal(t[1:], t[:-1], out=new_track[1:])
+    starts = np.flatnonzero(new_track)
+    if len(starts) == n:  # one pair per track
+        best = None
+    else:
+        seg = np.cumsum(new_track) - 1
+        at_min = cost == np.minimum.reduceat(cost, starts)[seg]
+        idx = np.flatnonzero(at_min)
+        first = np.empty(len(idx), dtype=bool)
+        first[0] = True
+        np.not_equal(seg[idx[1:]], seg[idx[:-1]], out=first[1:])
+        best = idx[first]
+    bd = d if best is None else d[best]
+    if np.bincount(bd, minlength=n_dets).max() <= 1:
+        return (t, d) if best is None else (t[best], bd)
     return solve_sparse(n_tracks, n_dets, t, d, cost, max_cost)
 
 

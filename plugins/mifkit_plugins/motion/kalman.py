@@ -24,7 +24,7 @@ from mifkit.stages import Candidates, Detections, Frame, MotionStage, TrackColum
 from .kalman_core import (NDIM, BatchKalman, boxes_to_z, expand_compact, initiate_compact, innovation_compact,
                           mahalanobis_compact, predict_compact, similarity_scale, state_to_boxes, transition,
                           update_compact)
-from .warp import intension, state_warp
+from .warp import intension, state_warp, warped_transition
 
 
 @dataclass(frozen=True)
@@ -70,9 +70,9 @@ class KalmanMotion(MotionStage):
 
     def predict(self, state: TrackColumns, frame: Frame) -> None:
         step, A = self.prior_model(frame)
-        F = self.kf.F if step == self.params.dt else transition(step)
         self._S = None
         if A is None:
+            F = self.kf.F if step == self.params.dt else transition(step)
             if self.compact:
                 state["mean"], state["cov"] = predict_compact(self.kf, state["mean"], state["cov"], F, None, step, 1.0)
             else:
@@ -82,12 +82,12 @@ class KalmanMotion(MotionStage):
         if scale is None and self.compact:
             self.compact = False
             state["cov"] = expand_compact(state["cov"])
-        J, b = state_warp(A)
-        G = J @ F  # warp(F s) = J F s + b
+        G, b = warped_transition(A, step)  # warp(F s) = J F s + b
         if self.compact:
             state["mean"], state["cov"] = predict_compact(self.kf, state["mean"], state["cov"], G, b, step,
                                                           scale * scale)
         else:  # J (alpha F P F^T + Q) J^T = alpha G P G^T + J Q J^T
+            J, _ = state_warp(A)
             state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], G, b,
                                                           J @ self.kf.Q_unit @ J.T)
 

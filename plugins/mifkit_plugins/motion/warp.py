@@ -39,6 +39,29 @@ def state_warp(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return J, b
 
 
+def warped_transition(A: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """(G, b) with G = J F_step and b the translation: warp(F_step s) = G s + b, built in one go.
+
+    J F = [[J1, step J1], [0, J1]] with J1 = diag(L, sx, sy); a per-frame hot path, so the (8, 8)
+    matrix is made from one nested list instead of element-wise writes."""
+    (a00, a01, tx), (a10, a11, ty) = A.tolist()
+    sx = math.hypot(a00, a10)
+    sy = math.hypot(a01, a11)
+    k = step
+    G = np.array([
+        [a00, a01, 0.0, 0.0, k * a00, k * a01, 0.0, 0.0],
+        [a10, a11, 0.0, 0.0, k * a10, k * a11, 0.0, 0.0],
+        [0.0, 0.0, sx, 0.0, 0.0, 0.0, k * sx, 0.0],
+        [0.0, 0.0, 0.0, sy, 0.0, 0.0, 0.0, k * sy],
+        [0.0, 0.0, 0.0, 0.0, a00, a01, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0, a10, a11, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sx, 0.0],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, sy],
+    ])
+    b = np.array([tx, ty, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    return G, b
+
+
 def warp_box_states(boxes: np.ndarray, A: np.ndarray) -> np.ndarray:
     """(N, 4) x1, y1, x2, y2 boxes moved by `A` (same convention as the state warp)."""
     L = A[:, :2]
