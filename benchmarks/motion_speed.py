@@ -2,7 +2,7 @@
 
     python benchmarks/motion_speed.py --data /work/shared/data/MOT17/train \
         --camera-motion /work/shared/data/gmc/MOTChallenge [--pipeline pipelines/mi.yaml] \
-        [--baseline pipelines/sort.yaml] [--repeats 3]
+        [--baseline pipelines/kalman.yaml] [--repeats 3]
 
 The loop time is the runner's `loop_seconds` (the frame loop only: no file reading or writing).
 A plain-numpy SORT loop (`PlainSort`, no mifkit stages, same detections as the baseline) is timed
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--camera-motion", default="/work/shared/data/gmc/MOTChallenge",
                     help="folder of GMC-<seq>.txt files (for camera-aware pipelines)")
     ap.add_argument("--pipeline", default=str(REPO / "pipelines" / "mi.yaml"))
-    ap.add_argument("--baseline", default=str(REPO / "pipelines" / "sort.yaml"))
+    ap.add_argument("--baseline", default=str(REPO / "pipelines" / "kalman.yaml"))
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
 

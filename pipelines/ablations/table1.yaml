@@ -6,6 +6,6 @@ description: Ablation of the motion model (paper Table 1)
 rows:
   - {label: Ego, pipeline: ../ego.yaml}
   - {label: ECC, pipeline: ../ecc.yaml}
-  - {label: Kalman, pipeline: ../kalman.yaml}
+  - {label: Kalman, pipeline: ../kalman_mif.yaml}
   - {label: Kalman+ECC, pipeline: ../kalman_ecc.yaml}
   - {label: MI, pipeline: ../mi.yaml}

@@ -6,6 +6,6 @@ description: Ablation of the motion model on image sequences, camera motion by E
 rows:
   - {label: Ego, pipeline: ../ego.yaml}
   - {label: ECC, pipeline: ../ecc.yaml, set: ["camera.use=ecc"]}
-  - {label: Kalman, pipeline: ../kalman.yaml}
+  - {label: Kalman, pipeline: ../kalman_mif.yaml}
   - {label: Kalman+ECC, pipeline: ../kalman_ecc.yaml, set: ["camera.use=ecc"]}
   - {label: MI, pipeline: ../mi.yaml, set: ["camera.use=ecc"]}
