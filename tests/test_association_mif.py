@@ -128,3 +128,15 @@ def test_shortcut_solver_agrees_with_solve_sparse():
         want_pairs = set(zip(*map(list, want)))
         assert got_pairs == want_pairs
         assert list(got[0]) == sorted(got[0])  # rows sorted, like solve_sparse
+
+
+def test_reconnection_round_matches_lost_tracks_by_mahalanobis_only_when_enabled():
+    far = [300.0, 100.0, 350.0, 250.0]  # no overlap with the predicted box
+    prob = lambda gap, md: problem([BOX], [far], [0.9], md=[md], gap=[gap])  # noqa: E731
+    on = MifAssociation(MifParams(reconnect=True, max_time_gap=10), SEQ)
+    off = MifAssociation(MifParams(), SEQ)
+    assert pairs(on.associate(prob(3, 2.0))) == {(0, 0)}
+    assert pairs(off.associate(prob(3, 2.0))) == set()
+    assert pairs(on.associate(prob(3, 20.0))) == set()  # outside the gate
+    assert pairs(on.associate(prob(11, 2.0))) == set()  # beyond max_time_gap
+    assert pairs(on.associate(prob(1, 2.0))) == set()  # not lost: round 1 needs overlap

@@ -176,26 +176,29 @@ class MifAssociation(AssociationStage):
         sel = np.flatnonzero(allowed)
         rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], max_cost)
         out_rows, out_cols = [rows], [cols]
+        if len(rows) == c.n_tracks:  # every track matched: nothing left for rounds 2 and 3
+            return Matches(rows, cols)
         free_t = np.ones(c.n_tracks, dtype=bool)
         free_t[rows] = False
-        free_d = np.ones(c.n_dets, dtype=bool)
-        free_d[cols] = False
+        reconnect = p.reconnect and md is not None and problem.appearance_distance is None
 
         # round 2: low-score detections, tracks matched in the previous frame
-        if p.second_round and free_t.any() and (~high_det).any():
-            recent = problem.tracks.time_since_update == 1
-            allowed = ~pair_high & (free_t & recent)[t_idx] & (iou >= p.low_min_iou)
+        if p.second_round and not high_det.all():
+            allowed = ~pair_high
+            allowed &= iou >= p.low_min_iou
+            allowed &= (free_t & (problem.tracks.time_since_update == 1))[t_idx]
             sel = np.flatnonzero(allowed)
             if len(sel):
-                rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel],
-                                    1.0 - p.low_min_iou)
-                out_rows.append(rows)
-                out_cols.append(cols)
-                free_t[rows] = False
-                free_d[cols] = False
+                rows2, cols2 = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel],
+                                      1.0 - p.low_min_iou)
+                out_rows.append(rows2)
+                out_cols.append(cols2)
+                free_t[rows2] = False
 
         # round 3: reconnection of lost tracks by the Mahalanobis distance
-        if p.reconnect and md is not None and problem.appearance_distance is None:
+        if reconnect:
+            free_d = np.ones(c.n_dets, dtype=bool)
+            free_d[np.concatenate(out_cols)] = False
             gap = problem.tracks.time_since_update
             lost = free_t & (gap >= 2) & (gap <= p.max_time_gap) & (problem.tracks.hits >= p.gate_min_hits)
             if lost.any():

@@ -46,9 +46,9 @@ class DefaultLifecycle(LifecycleStage):
         return unmatched[detections.scores[unmatched] >= self.birth_score]
 
     def report(self, tracks: TrackView, frame: Frame) -> np.ndarray:
-        confirmed = tracks.hits >= self.params.min_hits
-        if confirmed.any():
-            self._confirmed.append(tracks.ids[confirmed & (tracks.hits == self.params.min_hits)])
+        newly = tracks.hits == self.params.min_hits  # confirmed by this frame's match
+        if newly.any():
+            self._confirmed.append(tracks.ids[newly])
         return tracks.time_since_update == 0
 
     def keep(self, tracks: TrackView, frame: Frame) -> np.ndarray:
