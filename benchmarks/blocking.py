@@ -15,7 +15,8 @@ Layouts (the frame is always 1920x1080, the grid 16 x 8):
   mosaic  MOT-like density: k x k real gt frames, each shrunk by 1/k, tiled into the frame, with k
           the smallest that yields N people (then N of them drawn). Every box keeps its real
           neighbours and overlaps, so the candidate counts per track stay MOT-like as N grows; the
-          boxes shrink by 1/k (k = 1, 1, 2, 3, 5, 9 for the six N).
+          boxes shrink by 1/k (k = 1, 2, 3, 4, 7, 12 for the six N: the gt frames hold 23.5 people
+          on average; k grows by one when the drawn tiles hold fewer than N).
   crowd   real MOT17 box sizes at real gt positions (plus jitter), N of them in one frame: far denser
           than any MOT17 frame (<= 52 people) once N >= 100, a stress test where every track has
           hundreds of candidates.
@@ -147,18 +148,6 @@ def time_stage(stage, tracks, dets, frame, min_time=5e-3):
             return np.r_[np.median(s, axis=0), np.median(s.sum(axis=1))]
 
 
-def time_blocking(stage, tracks, dets, frame, min_time=5e-3):
-    samples = []
-    start = time.perf_counter()
-    while True:
-        t0 = time.perf_counter()
-        stage.candidates(tracks, dets, frame)
-        t1 = time.perf_counter()
-        samples.append(t1 - t0)
-        if t1 - start >= min_time and len(samples) >= 3:
-            return np.array([np.median(samples), 0.0, 0.0, np.median(samples)])
-
-
 def check(stages, tracks, dets, frame) -> dict[str, float]:
     """Candidate counts, and the guarantees: integral contains iou; all matchings cost the same."""
     out = {}
@@ -196,10 +185,7 @@ def run(frames, layout: str, sizes, repeats: int, seed: int) -> list[dict]:
             counts.append(check(stages, tracks, dets, frame))
             order = list(STAGES[rep % len(STAGES):] + STAGES[:rep % len(STAGES)])
             for name in order:
-                if name == "integral_noshare":
-                    samples[name].append(time_blocking(stages[name], tracks, dets, frame))
-                else:
-                    samples[name].append(time_stage(stages[name], tracks, dets, frame))
+                samples[name].append(time_stage(stages[name], tracks, dets, frame))
         row = {"layout": layout, "n": n}
         for name in STAGES:
             s = np.array(samples[name]) * 1e3

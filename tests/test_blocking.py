@@ -291,6 +291,26 @@ def test_integral_image_follows_the_recursion_of_eq6(m_cols, n_rows, cells):
     assert np.array_equal(got, ref)
 
 
+@pytest.mark.parametrize("n_d", [5, 64, 65, 300])  # both ways of summing (cumsum / grid-line loops)
+@pytest.mark.parametrize("grid", [(16, 8), (5, 3), (32, 16)])
+def test_integral_image_counts_cells_of_each_detection(n_d, grid):
+    # I(m, n)[d] = number of cells of detection d in [0..m] x [0..n] = (columns <= m) * (rows <= n).
+    m_cols, n_rows = grid
+    rng = np.random.default_rng(n_d)
+    a = rng.uniform(-100, 2000, (n_d, 2))
+    b = a + rng.uniform(0, 600, (n_d, 2))
+    sx, sy = m_cols / W, n_rows / H
+    got = IntegralBlocking.integral_image(a[:, 0], a[:, 1], b[:, 0], b[:, 1], sx, sy, m_cols, n_rows)
+    cx1 = np.clip(np.floor(a[:, 0] * sx), 0, m_cols - 1)
+    cx2 = np.clip(np.floor(b[:, 0] * sx), 0, m_cols - 1)
+    cy1 = np.clip(np.floor(a[:, 1] * sy), 0, n_rows - 1)
+    cy2 = np.clip(np.floor(b[:, 1] * sy), 0, n_rows - 1)
+    cols = np.clip(np.arange(m_cols)[:, None] - cx1 + 1, 0, cx2 - cx1 + 1)  # (M, D)
+    rows = np.clip(np.arange(n_rows)[:, None] - cy1 + 1, 0, cy2 - cy1 + 1)  # (N, D)
+    assert np.array_equal(got[1:, 1:].astype(int), (rows[:, None, :] * cols[None, :, :]).astype(int))
+    assert not got[0].any() and not got[:, 0].any()
+
+
 def test_nan_boxes_are_never_candidates():
     frame = make_frame()
     tracks = np.array([[100.0, 100.0, 200.0, 300.0], [np.nan, 100.0, 200.0, 300.0]])

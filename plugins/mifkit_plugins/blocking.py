@@ -77,6 +77,7 @@ class NoBlocking(BlockingStage):
 
 
 _IOU_CHUNK = 1 << 17  # pairs per chunk of the pairwise tests: a chunk's arrays stay in cache
+_LOOP_MIN_DETS = 64  # integral image: numpy cumsum up to this many detections, grid-line loops above
 _SHARE_MIN_PAIRS = 1 << 17  # integral: share region answers only from this many (track, det) pairs
 
 
@@ -205,8 +206,13 @@ class IntegralBlocking(BlockingStage):
         in_row = (cy1 <= gn) & (gn <= cy2)  # (N, D)
         integral = np.zeros((n_rows + 1, m_cols + 1, n_d), dtype=_count_dtype(m_cols * n_rows))
         np.logical_and(in_row[:, None, :], in_col[None, :, :], out=integral[1:, 1:], casting="unsafe")
+        if n_d <= _LOOP_MIN_DETS:
+            np.cumsum(integral, axis=0, out=integral)
+            np.cumsum(integral, axis=1, out=integral)
+            return integral
         # Loops over grid lines (M + N of them), each one vector op over cells x detections:
-        # numpy's cumsum along an outer axis of a small-int array is ~10x slower at D = 3000.
+        # numpy's cumsum along an outer axis of a small-int array is ~6x slower at D = 3000 (and
+        # ~2x faster below D = 64, hence the branch above).
         for n in range(2, n_rows + 1):
             integral[n] += integral[n - 1]
         for m in range(2, m_cols + 1):
