@@ -15,6 +15,9 @@ blocking:
   params: {margin: 1.0}
 reid:
   use: osnet
+  # one torch thread: on a 2-core machine shared with other work, torch's default (all cores)
+  # oversubscribes and ran 20x slower in our measurements; see docs/appearance.md
+  params: {num_threads: 1}
 appearance:
   use: fusion
 association:
