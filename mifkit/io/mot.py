@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import configparser
+import io
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,6 +98,11 @@ def _parse_rows(path: Path, min_cols: int, what: str) -> np.ndarray:
         raise MifkitError(f"missing {what}", file=path) from None
     except UnicodeDecodeError:
         raise MifkitError(f"{what} is not a UTF-8 text file", file=path) from None
+    fast = _parse_fast(text, min_cols)
+    if fast is not None:
+        return fast
+    # The strict line-by-line pass runs only when the fast parse refused the file: it finds the
+    # offending line for the error message.
     lines = text.splitlines()
     rows: list[list[float]] = []
     width = None
@@ -125,6 +132,23 @@ def _parse_rows(path: Path, min_cols: int, what: str) -> np.ndarray:
     if not rows:
         return np.zeros((0, min_cols), dtype=np.float64)
     return np.asarray(rows, dtype=np.float64)
+
+
+def _parse_fast(text: str, min_cols: int) -> np.ndarray | None:
+    """numpy's parser for well-formed files (the common case); None when anything looks off."""
+    body = text.replace("\t", ",")
+    if not body.strip():
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            rows = np.loadtxt(io.StringIO(body), delimiter=",", dtype=np.float64, ndmin=2,
+                              usecols=None, comments=None)
+    except (ValueError, UserWarning):
+        return None
+    if rows.shape[1] < min_cols or not np.isfinite(rows[:, :min_cols]).all():
+        return None
+    return rows
 
 
 def _is_float(text: str) -> bool:
