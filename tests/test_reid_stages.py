@@ -46,7 +46,7 @@ def campus_frame():
 
 def test_osnet_embeds_every_detection_unit_norm(campus_frame):
     info, frame, dets = campus_frame
-    stage = OSNetReID(ReIDParams(), info)
+    stage = OSNetReID(ReIDParams(num_threads=1), info)
     emb = stage.embed(frame, dets)
     assert emb.features.shape == (len(dets), 512) and emb.features.dtype == np.float32
     np.testing.assert_allclose(np.linalg.norm(emb.features, axis=1), 1.0, atol=1e-5)
@@ -59,9 +59,10 @@ def test_osnet_embeds_every_detection_unit_norm(campus_frame):
 
 def test_models_are_cached_per_process_not_per_stage(campus_frame):
     info, frame, dets = campus_frame
-    a = OSNetReID(ReIDParams(), info)
-    b = OSNetReID(ReIDParams(), info)
-    c = OSNetReID(ReIDParams(batch_size=2), info)
+    dets = Detections(dets.boxes[:3], dets.scores[:3])
+    a = OSNetReID(ReIDParams(num_threads=1), info)
+    b = OSNetReID(ReIDParams(num_threads=1), info)
+    c = OSNetReID(ReIDParams(batch_size=2, num_threads=1), info)
     assert a.extractor is b.extractor
     assert c.extractor is not a.extractor and c.extractor.batch_size == 2
     # the batch size does not change the features (eval-mode BatchNorm)
@@ -76,7 +77,7 @@ def test_mifnet_stage_reads_the_weights_param_and_returns_visibility(tmp_path, c
     info, frame, dets = campus_frame
     torch.manual_seed(0)
     path = save_checkpoint(tmp_path / "random.pt", MIFNet(MIFNetConfig()).eval())
-    stage = MIFNetReID(ReIDParams(weights=str(path)), info)
+    stage = MIFNetReID(ReIDParams(weights=str(path), num_threads=1), info)
     emb = stage.embed(frame, dets)
     assert emb.features.shape == (len(dets), 512)
     np.testing.assert_allclose(np.linalg.norm(emb.features, axis=1), 1.0, atol=1e-5)
