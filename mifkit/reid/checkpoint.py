@@ -1,0 +1,87 @@
+"""Paper-model checkpoints: a state dict plus everything needed to rebuild the model and trace its training.
+
+A checkpoint is a plain dict (loadable with ``torch.load(..., weights_only=True)``)::
+
+    {"format": "mifkit-mifnet", "version": 1,
+     "model_config": MIFNetConfig.as_dict(),      # rebuilds the network, input size included
+     "state_dict": {...},
+     "train_args": {...},                          # the training flags as given
+     "data": {"split_seed", "eval_ids", "eval_pids", "train_classes", ...},
+     "epoch": int, "history": [...], "extra": {...}}
+
+Writes are atomic (temporary file + rename), so an interrupted run never leaves a truncated checkpoint.
+"""
+
+from __future__ import annotations
+
+import io
+from importlib import resources
+from pathlib import Path
+
+import torch
+
+from mifkit.errors import MifkitError
+from mifkit.io.atomic import atomic_write_bytes
+from mifkit.reid.mifnet import MIFNet, MIFNetConfig
+
+FORMAT = "mifkit-mifnet"
+VERSION = 1
+PACKAGED_MIFNET = "mifnet_market.pt"
+
+
+def save_checkpoint(path: str | Path, model: MIFNet, *, train_args: dict | None = None, data: dict | None = None,
+                    epoch: int | None = None, history: list | None = None, extra: dict | None = None,
+                    optimizer_state: dict | None = None) -> Path:
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "model_config": model.config.as_dict(),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "train_args": dict(train_args or {}),
+        "data": dict(data or {}),
+        "epoch": epoch,
+        "history": list(history or []),
+        "extra": dict(extra or {}),
+    }
+    if optimizer_state is not None:
+        payload["optimizer_state"] = optimizer_state
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def packaged_mifnet_path():
+    return resources.files("mifkit").joinpath("weights", PACKAGED_MIFNET)
+
+
+def read_checkpoint(path: str | Path | None = None) -> dict:
+    """Read a checkpoint dict (``None``: the one shipped in ``mifkit/weights``)."""
+    if path is None:
+        ref = packaged_mifnet_path()
+        if not ref.is_file():
+            raise MifkitError(f"the packaged paper-model checkpoint is missing ({PACKAGED_MIFNET})", file=str(ref))
+        with resources.as_file(ref) as real:
+            return read_checkpoint(real)
+    p = Path(path)
+    if not p.is_file():
+        raise MifkitError("checkpoint not found", file=p)
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise MifkitError(f"cannot read checkpoint: {exc}", file=p) from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        raise MifkitError(f"not a {FORMAT} checkpoint", file=p)
+    if int(ckpt.get("version", 0)) > VERSION:
+        raise MifkitError(f"checkpoint version {ckpt.get('version')} is newer than this mifkit ({VERSION})", file=p)
+    return ckpt
+
+
+def load_mifnet(path: str | Path | None = None) -> tuple[MIFNet, dict]:
+    """Rebuild the paper model from a checkpoint alone (strict load, eval mode); returns ``(model, checkpoint)``."""
+    ckpt = read_checkpoint(path)
+    model = MIFNet(MIFNetConfig.from_dict(ckpt["model_config"]))
+    try:
+        model.load_state_dict(ckpt["state_dict"], strict=True)
+    except RuntimeError as exc:
+        raise MifkitError(f"checkpoint does not match its own model config: {exc}", file=str(path)) from exc
+    return model.eval(), ckpt
