@@ -28,7 +28,7 @@ median over `--repeats` frames. Each run also checks that integral's candidates 
 all three stages give matchings of the same total cost (blocking must not change the result).
 
 Prints markdown tables (times in ms; ratios = other stage's time / integral's time) and writes
-the plot `docs/figures/blocking_speed.png` (the paper's Fig. 5).
+the plot `docs/figures/blocking_speed.png` (the paper's iou_blocking vs integral_blocking figure).
 """
 
 from __future__ import annotations

@@ -87,9 +87,11 @@ def solve_dense(cost: np.ndarray, max_cost: float) -> tuple[np.ndarray, np.ndarr
 
 def solve_sparse(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
                  max_cost: float) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum-cost matching over the given (row, col, cost) pairs only; pairs with cost > max_cost and absent pairs are impossible. Returns matched (rows, cols), sorted by row. Deterministic.
+    """Minimum-cost matching over the given (row, col, cost) pairs only; pairs with cost > max_cost
+    and absent pairs are impossible. Returns matched (rows, cols), sorted by row. Deterministic.
 
-    A pair given more than once counts with its lowest cost.
+    The objective is the module's (lapjv's cost_limit convention). A pair given more than once
+    counts with its lowest cost.
     """
     rows = np.asarray(rows, dtype=np.intp).reshape(-1)
     cols = np.asarray(cols, dtype=np.intp).reshape(-1)

@@ -192,7 +192,7 @@ class IntegralBlocking(BlockingStage):
                        sy: float, m_cols: int, n_rows: int) -> np.ndarray:
         """(N+1, M+1, D) integral image of the one-hot cell map, with a zero first row and column.
 
-        f(m, n) is the D-dim indicator of the detections overlapping cell (m, n) (Fig. 2); the
+        f(m, n) is the D-dim indicator of the detections overlapping cell (m, n) (the paper's feature map); the
         integral image I(m, n) = sum of f(m', n') over m' <= m, n' <= n (Eq. 5) is built by two
         passes of running sums over the grid lines, the recursion of Eq. 6 taken one axis at a time.
         """
