@@ -3,8 +3,8 @@
 # combined cost d = w d_m + (1 - w) d_a, w = miss_rate ** time_gap (Eq. cost).
 #   mifkit run pipelines/mift.yaml --data examples/data/TUD-Campus --out runs/demo
 # ReID: the pretrained OSNet x0.25 shipped in the package. The paper's own model (reid: mifnet,
-# checkpoint mifkit/weights/mifnet_market.pt) replaces it once that checkpoint ships; until then
-# mift_mifnet.yaml is the paper-model variant. See docs/appearance.md.
+# checkpoint mifkit/weights/mifnet_market.pt) is the variant mift_mifnet.yaml: 3x faster, but its
+# current checkpoint tracks worse on TUD (docs/results.md, Table 2), so OSNet stays the default here.
 name: mift
 description: MIFT - MI motion + ECC, integral blocking, adaptive appearance fusion, combined motion/appearance cost.
 extends: mi.yaml
