@@ -1,4 +1,4 @@
-"""The `mif` association: chi-square gating, score rounds, and the paper's combined cost on synthetic data."""
+"""The `mif` association (motion only): chi-square gating and score rounds on synthetic data."""
 
 from __future__ import annotations
 
@@ -72,35 +72,12 @@ def test_high_score_detection_preferred_in_round_one():
     assert pairs(m) == {(0, 0)}
 
 
-def test_combined_cost_weights_motion_by_miss_rate_power_time_gap():
-    p = MifParams(miss_rate=0.5, appearance_gate=0.5)
-    a = MifAssociation(p, SEQ)
-    gate = chi2_gate(4, 0.95)
-    md = np.array([0.2 * gate, 0.8 * gate])
-    ad = np.array([0.4, 0.1])
-    for gap in (1, 3):
-        prob = problem([BOX], [NEAR, NEAR], [0.9, 0.9], md=md, ad=ad, gap=[gap])
-        cost, allowed = a.combined_cost(prob, gate)
-        w = 0.5 ** gap
-        np.testing.assert_allclose(cost, w * md / gate + (1 - w) * ad)
-        assert allowed.all()
-    # fresh track (gap 1, w = 0.5): motion wins -> detection 0 (0.3 < 0.45); lost for 3 frames
-    # (w = 0.125): appearance dominates -> detection 1 (0.1875 < 0.375)
-    assert pairs(a.associate(problem([BOX], [NEAR, NEAR], [0.9, 0.9], md=md, ad=ad, gap=[1]))) == {(0, 0)}
-    assert pairs(a.associate(problem([BOX], [NEAR, NEAR], [0.9, 0.9], md=md, ad=ad, gap=[3]))) == {(0, 1)}
+def test_appearance_distances_are_refused_not_ignored():
+    from mifkit.errors import MifkitError
 
-
-def test_combined_cost_gates():
-    a = MifAssociation(MifParams(appearance_gate=0.3), SEQ)
-    gate = chi2_gate(4, 0.95)
-    # appearance too far: blocked even with a perfect motion match
-    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[0.0], ad=[0.35]))) == set()
-    # motion outside the chi-square gate: blocked even with a perfect appearance match
-    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[1.1 * gate], ad=[0.0]))) == set()
-    assert pairs(a.associate(problem([BOX], [NEAR], [0.9], md=[0.5 * gate], ad=[0.1]))) == {(0, 0)}
-    # max_cost bounds the fused cost
-    strict = MifAssociation(MifParams(appearance_gate=0.3, max_cost=0.2), SEQ)
-    assert pairs(strict.associate(problem([BOX], [NEAR], [0.9], md=[0.5 * gate], ad=[0.25]))) == set()
+    a = MifAssociation(MifParams(), SEQ)
+    with pytest.raises(MifkitError, match="mift"):
+        a.associate(problem([BOX], [NEAR], [0.9], md=[0.0], ad=[0.1]))
 
 
 def test_only_candidate_pairs_are_considered():

@@ -212,19 +212,6 @@ class FusionAppearance(HistoryAppearance):
         return np.where(valid.any(axis=1), dist, 1.0)
 
 
-def _association_stages() -> list:
-    """The `mift` association stage (plugins/mifkit_plugins/association_appearance.py), registered from here
-    until that module has an entry point of its own; once it has one, it registers itself and this returns []."""
-    from importlib import metadata
-
-    module = "mifkit_plugins.association_appearance"
-    if any(ep.value.split(":")[0].strip() == module for ep in metadata.entry_points(group="mifkit")):
-        return []
-    from mifkit_plugins.association_appearance import MiftAssociation
-
-    return [MiftAssociation]
-
-
 @hookimpl
 def register_stages():
-    return [NoAppearance, AverageAppearance, LatestAppearance, FusionAppearance, *_association_stages()]
+    return [NoAppearance, AverageAppearance, LatestAppearance, FusionAppearance]

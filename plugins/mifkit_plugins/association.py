@@ -3,19 +3,20 @@
 `iou`: SORT's single IoU assignment. `mif`: the paper's Section 3.4 association, in rounds over the
 candidate graph only (`mifkit.assignment.solve_sparse` on the pairs each round allows):
 
-1. high-score detections x all tracks. Without appearance the cost is 1 - IoU of the predicted box,
-   with pairs outside the chi-square gate of the Mahalanobis distance d_m (innovation covariance S of
-   the filter, dof = `AssociationInput.motion_dof`) removed for tracks old enough for S to mean
-   something (`gate_min_hits`). With appearance the cost is the paper's Eq. (cost):
-   d = w d_m' + (1 - w) d_a, w = miss_rate ** time_gap (time_gap = frames since the track's last match),
-   d_m' = d_m / chi2_gate (so the motion gate maps to 1, a cosine-like [0, 1] scale), pairs outside
-   either the motion gate or the appearance gate removed.
+1. high-score detections x all tracks: cost 1 - IoU of the predicted box, with pairs outside the
+   chi-square gate of the Mahalanobis distance d_m (innovation covariance S of the filter, dof =
+   `AssociationInput.motion_dof`) removed for tracks old enough for S to mean something
+   (`gate_min_hits`).
 2. (ByteTrack's second round) low-score detections x the tracks of round 1 left unmatched that were
    matched in the previous frame: 1 - IoU, stricter `low_min_iou`.
 3. reconnection: remaining high-score detections x remaining lost tracks (time gap 2 .. max_time_gap):
    cost d_m' = d_m / chi2_gate inside the gate (no overlap needed: a track lost for a while has drifted
    off its detection, which is where S, grown by the fading memory, is the better judge).
 Motion stages without a distance (ecc, ego) use IoU in every round and skip round 3.
+
+`mif` is the motion-only association. With an appearance stage, the paper's combined cost
+d = w d_m + (1 - w) d_a lives in one place, the `mift` stage (association_appearance.py); `mif`
+refuses appearance distances rather than ignoring them.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 from scipy.special import chdtri  # imported here, not in the frame loop (scipy.stats takes seconds)
 
 from mifkit.assignment import solve_sparse
+from mifkit.errors import MifkitError
 from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import AssociationInput, AssociationStage, Matches
@@ -117,7 +119,7 @@ class MifParams:
     high_score: float = param(0.5, "detections scoring at least this take part in round 1 and may start tracks")
     high_score_per_detector: dict[str, float] = param(
         {}, "high_score by detector suffix of the sequence name (DPM, FRCNN, SDP); overrides high_score")
-    min_iou: float = param(0.2, "round 1 (without appearance): least IoU of a pair", ge=0.0, le=1.0)
+    min_iou: float = param(0.2, "round 1: least IoU of a pair", ge=0.0, le=1.0)
     gate_probability: float = param(0.95, "chi-square gate on the Mahalanobis distance: keep this fraction of "
                                           "true matches (0.95 -> 9.49 for 4 dof)", gt=0.0, lt=1.0)
     gate_min_hits: int = param(3, "tracks with fewer matches are not Mahalanobis-gated (their S is still the "
@@ -125,20 +127,14 @@ class MifParams:
     use_gate: bool = param(True, "apply the Mahalanobis gate in round 1 (when the motion stage has a distance)")
     second_round: bool = param(True, "round 2: low-score detections for tracks matched in the previous frame")
     low_min_iou: float = param(0.5, "round 2: least IoU of a pair", ge=0.0, le=1.0)
-    reconnect: bool = param(False, "round 3: Mahalanobis-gated reconnection of lost tracks (without appearance "
-                                   "it cost 1.4 HOTA on MOT17 train: see docs/motion.md)")
+    reconnect: bool = param(False, "round 3: Mahalanobis-gated reconnection of lost tracks (it cost "
+                                   "1.4 HOTA on MOT17 train: see docs/motion.md)")
     max_time_gap: int = param(10, "round 3: lost tracks up to this many frames since their last match "
                                   "(the paper's time gap for camera-motion scenes)", ge=1)
-    miss_rate: float = param(0.9, "with appearance: w = miss_rate ** time_gap weighs motion against appearance",
-                             gt=0.0, le=1.0)
-    appearance_gate: float = param(0.4, "with appearance: pairs with a cosine distance above this cannot match",
-                                   ge=0.0, le=2.0)
-    max_cost: float = param(1.0, "with appearance: pairs whose combined cost d exceeds this cannot match",
-                            gt=0.0)
 
 
 class MifAssociation(AssociationStage):
-    """Mahalanobis-gated rounds (high / low score / reconnection); with appearance, Eq. (cost) fusion."""
+    """Motion-only rounds: IoU with a Mahalanobis chi-square gate, low-score round, optional reconnection."""
 
     name = "mif"
     Params = MifParams
@@ -147,27 +143,12 @@ class MifAssociation(AssociationStage):
         super().__init__(params, sequence)
         self.high = params.high_score_per_detector.get(sequence.detector or "", params.high_score)
 
-    def combined_cost(self, problem: AssociationInput, gate: float) -> tuple[np.ndarray, np.ndarray]:
-        """(cost, allowed) per candidate pair for Eq. (cost): d = w d_m' + (1 - w) d_a."""
-        p = self.params
-        c = problem.candidates
-        d_a = problem.appearance_distance
-        gap = problem.tracks.time_since_update[c.track_idx]
-        w = np.power(p.miss_rate, gap.astype(np.float64))
-        allowed = d_a <= p.appearance_gate
-        if problem.motion_distance is not None:
-            d_m = problem.motion_distance / gate
-            allowed &= d_m <= 1.0
-        else:  # no motion distance: the overlap stands in for it, 1 - IoU is in [0, 1] as well
-            d_m = 1.0 - fast_pair_iou(problem.track_boxes[c.track_idx], problem.detections.boxes[c.det_idx])
-            allowed &= d_m < 1.0
-        cost = w * d_m + (1.0 - w) * d_a
-        allowed &= cost <= p.max_cost
-        return cost, allowed
-
     def associate(self, problem: AssociationInput) -> Matches:
         p = self.params
         c = problem.candidates
+        if problem.appearance_distance is not None:
+            raise MifkitError("association 'mif' is motion-only; with an appearance stage use association "
+                              "'mift' (the paper's combined motion + appearance cost)", key="association.use")
         if len(c) == 0:
             return Matches(_EMPTY, _EMPTY)
         t_idx, d_idx = c.track_idx, c.det_idx
@@ -179,16 +160,11 @@ class MifAssociation(AssociationStage):
         iou = fast_pair_iou(problem.track_boxes[t_idx], problem.detections.boxes[d_idx])
 
         # round 1
-        if problem.appearance_distance is not None:
-            cost, allowed = self.combined_cost(problem, gate)
-            allowed &= pair_high
-            max_cost = p.max_cost
-        else:
-            cost = 1.0 - iou
-            allowed = pair_high & (iou >= p.min_iou)
-            if md is not None and p.use_gate:
-                allowed &= (md <= gate) | (problem.tracks.hits[t_idx] < p.gate_min_hits)
-            max_cost = 1.0 - p.min_iou
+        cost = 1.0 - iou
+        allowed = pair_high & (iou >= p.min_iou)
+        if md is not None and p.use_gate:
+            allowed &= (md <= gate) | (problem.tracks.hits[t_idx] < p.gate_min_hits)
+        max_cost = 1.0 - p.min_iou
         sel = np.flatnonzero(allowed)
         rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], max_cost)
         out_rows, out_cols = [rows], [cols]
@@ -196,7 +172,7 @@ class MifAssociation(AssociationStage):
             return Matches(rows, cols)
         free_t = np.ones(c.n_tracks, dtype=bool)
         free_t[rows] = False
-        reconnect = p.reconnect and md is not None and problem.appearance_distance is None
+        reconnect = p.reconnect and md is not None
 
         # round 2: low-score detections, tracks matched in the previous frame
         if p.second_round and not high_det.all():
