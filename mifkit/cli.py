@@ -107,7 +107,7 @@ def cmd_eval(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = _Parser(prog="mifkit", description=__doc__)
     parser.add_argument("--version", action="version", version=f"mifkit {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -141,25 +141,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_show)
 
-    _optional_commands(sub)
+    _optional_commands(sub, list(sys.argv[1:] if argv is None else argv))
     return parser
 
 
-def _optional_commands(sub) -> None:
-    """Commands that live in their own modules register themselves here."""
-    for module_name in ("mifkit.ablate", "mifkit.reid.cli"):
-        try:
-            module = __import__(module_name, fromlist=["register"])
-        except ModuleNotFoundError as err:
-            if err.name and module_name.startswith(err.name):
-                continue
-            raise
-        module.register(sub)
+def _optional_commands(sub, argv: list[str]) -> None:
+    """Commands that live in their own modules register themselves here.
+
+    `mifkit reid ...` needs torch to declare its options; every other command must not pay for
+    importing it, so the reid parser is built in full only when `reid` is the command."""
+    from mifkit import ablate
+
+    ablate.register(sub)
+    if "reid" in argv:
+        from mifkit.reid import cli as reid_cli
+
+        reid_cli.register(sub)
+    else:
+        sub.add_parser("reid", help="person re-identification models (train / evaluate)")
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        parser = build_parser()
+        parser = build_parser(argv)
         args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except MifkitError as err:
