@@ -27,7 +27,7 @@ association:
     appearance_gate: 0.25
 lifecycle:
   params:
-    # mi.yaml fills gaps of up to 20 frames by interpolation; with appearance a track is re-found
+    # mi.yaml fills gaps of up to 40 frames by interpolation; with appearance a track is re-found
     # after long gaps far from where it was lost, and on TUD the straight-line fill is mostly false
     # positives, so MIFT leaves gaps open (see docs/appearance.md)
     interpolate_max_gap: 0
