@@ -86,6 +86,7 @@ class CameraMotionSource:
         self.stage = stage
         self.seq = seq
         self.directory = directory
+        self.quantize = files.quantize_warp
         self.cached: np.ndarray | None = None
         self.computed: list[np.ndarray] = []
         self.path = None
@@ -108,7 +109,7 @@ class CameraMotionSource:
     def warp(self, frame: Frame, detections: Detections) -> np.ndarray:
         if self.cached is not None:
             return self.cached[frame.index - 1]
-        warp = self.stage.estimate(frame, detections)  # type: ignore[attr-defined]
+        warp = self.quantize(self.stage.estimate(frame, detections))  # type: ignore[attr-defined]
         self.computed.append(warp)
         return warp
 

@@ -129,6 +129,14 @@ def read_camera_motion(path: str | os.PathLike, n_frames: int | None = None,
     return values.reshape(-1, 2, 3)
 
 
+def quantize_warp(warp: np.ndarray) -> np.ndarray:
+    """The warp exactly as it reads back from a camera-motion file (six decimals).
+
+    Tracking with a freshly computed warp and with the cached one must give the same bytes, so the
+    runner uses computed warps at the file's precision."""
+    return np.array([float(f"{v:.6f}") for v in np.asarray(warp, dtype=np.float64).ravel()]).reshape(2, 3)
+
+
 def format_camera_motion(warps: np.ndarray) -> str:
     """The file text for (F, 2, 3) `warps`: six decimals and a trailing tab, like the shared GMC files."""
     warps = np.asarray(warps, dtype=np.float64)
