@@ -75,6 +75,31 @@ def test_train_then_eval(tmp_path, capsys):
         args.func(args)
 
 
+def test_workers_resume_and_rarity_weighting(tmp_path):
+    root = fake_market(tmp_path / "market")
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    args = parse(["reid", "train", "--market", str(root), "--epochs", "1", "--output", str(a), *TINY])
+    args.func(args)
+    # loader workers do not change the result: augmentation is seeded per (seed, epoch, sample)
+    args = parse(["reid", "train", "--market", str(root), "--epochs", "1", "--output", str(b), "--workers", "2",
+                  *TINY])
+    args.func(args)
+    sa, sb = read_checkpoint(a)["state_dict"], read_checkpoint(b)["state_dict"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    # --resume continues from <output>.resume
+    c = tmp_path / "c.pt"
+    args = parse(["reid", "train", "--market", str(root), "--epochs", "1", "--output", str(c),
+                  "--keep-resume-file", "--vis-weighting", "rarity", "--phi", "2.5", *TINY])
+    args.func(args)
+    assert (tmp_path / "c.pt.resume").exists()
+    args = parse(["reid", "train", "--market", str(root), "--epochs", "2", "--output", str(c), "--resume",
+                  "--vis-weighting", "rarity", "--phi", "2.5", *TINY])
+    args.func(args)
+    ck = read_checkpoint(c)
+    assert ck["epoch"] == 2 and [h["epoch"] for h in ck["history"]] == [1, 2]
+    assert ck["data"]["phi"] == 2.5 and ck["data"]["vis_weighting"] == "rarity"
+
+
 def test_user_errors(tmp_path):
     args = parse(["reid", "train", "--market", str(tmp_path / "nowhere"), "--output", str(tmp_path / "x.pt"),
                   *TINY])

@@ -21,7 +21,6 @@ converts a batch to the RGB, ImageNet-normalised NCHW float tensor both models e
 from __future__ import annotations
 
 import configparser
-import hashlib
 import math
 import re
 from dataclasses import dataclass, field
@@ -44,11 +43,14 @@ def to_model_input(batch_bgr: np.ndarray) -> torch.Tensor:
     """(N, H, W, 3) uint8 BGR -> (N, 3, H, W) float32 RGB normalised with the ImageNet mean/std."""
     if batch_bgr.ndim != 4 or batch_bgr.shape[-1] != 3:
         raise ValueError(f"expected (N, H, W, 3) crops, got {batch_bgr.shape}")
-    x = torch.from_numpy(np.ascontiguousarray(batch_bgr[..., ::-1]))  # RGB, still uint8
-    x = x.permute(0, 3, 1, 2).float().div_(255.0)
-    mean = torch.from_numpy(IMAGENET_MEAN).view(1, 3, 1, 1)
-    std = torch.from_numpy(IMAGENET_STD).view(1, 3, 1, 1)
-    return x.sub_(mean).div_(std).contiguous()
+    n, h, w, _ = batch_bgr.shape
+    src = torch.from_numpy(np.ascontiguousarray(batch_bgr)).permute(0, 3, 1, 2)  # a view, BGR
+    out = torch.empty((n, 3, h, w), dtype=torch.float32)
+    for c in range(3):  # RGB channel c comes from BGR channel 2 - c; (x / 255 - mean) / std in one fused pass
+        scale = 1.0 / (255.0 * float(IMAGENET_STD[c]))
+        shift = -float(IMAGENET_MEAN[c]) / float(IMAGENET_STD[c])
+        out[:, c].copy_(src[:, 2 - c]).mul_(scale).add_(shift)
+    return out
 
 
 def resize_crops(crops: list[np.ndarray], size: tuple[int, int], out: np.ndarray | None = None) -> np.ndarray:
@@ -116,13 +118,6 @@ class SampleSet:
 
     def vis_array(self) -> np.ndarray:
         return np.asarray(self.vis, dtype=np.float32)
-
-    def fingerprint(self) -> str:
-        """A digest of the sample names and image sizes (keys caches of teacher features)."""
-        h = hashlib.sha256()
-        for n, im in zip(self.names, self.images):
-            h.update(f"{n}|{im.shape[0]}x{im.shape[1]};".encode())
-        return h.hexdigest()[:16]
 
 
 def market_identities(root: str | Path) -> list[str]:

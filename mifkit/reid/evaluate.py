@@ -11,7 +11,8 @@ averaging unless ``--flip``.  Models:
 * ``osnet``   -- the pretrained OSNet x0.25 MSMT17 weights shipped in the package (input 256x128).
 
 Visibility MAE is measured on the pedestrian gt boxes with known visibility of the ``--mot-eval`` sequences
-(never used in training); the MAE of always answering 1.0 is printed beside it for scale.
+(never used in training), and on the held-out Market crops with the training-time synthetic occluder pasted on
+half of them (seeded); the MAE of always answering 1.0 is printed beside each for scale.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import torch
 from mifkit.errors import MifkitError
 from mifkit.io.atomic import atomic_write_text
 from mifkit.reid import sources
-from mifkit.reid.data import SampleSet, load_market
+from mifkit.reid.data import AugmentConfig, SampleSet, augment, load_market
 from mifkit.reid.extract import batched_embed
 from mifkit.reid.metrics import all_vs_all
 from mifkit.reid.mifnet import MIFNet, MIFNetConfig, count_parameters
@@ -58,6 +59,22 @@ def _model_for(kind: str, checkpoint: str | None, seed: int):
 def _packaged_exists() -> bool:
     from mifkit.reid.checkpoint import packaged_mifnet_path
     return packaged_mifnet_path().is_file()
+
+
+def synthetic_occlusion_set(market: SampleSet, seed: int = 0, p: float = 0.5) -> tuple[list, np.ndarray]:
+    """The held-out crops with the training-time synthetic occluder (probability ``p``, no other augmentation),
+    drawn from an RNG seeded per image; returns (crops, visible fractions).  In-distribution for the visibility
+    branch, but on identities it never saw."""
+    cfg = AugmentConfig(crop_area=(1.0, 1.0), crop_aspect=(1.0, 1.0), rescale_p=0.0, flip_p=0.0, occlude_p=p)
+    crops, vis = [], []
+    n = len(market)
+    for i, img in enumerate(market.images):
+        rng = np.random.default_rng([seed, 7, i])
+        j = int(rng.integers(n))
+        view, f = augment(img, img.shape[:2], cfg, rng, market.images[j] if j != i else None)
+        crops.append(view)
+        vis.append(f)
+    return crops, np.asarray(vis, dtype=np.float32)
 
 
 def resolve_split(args, ckpt: dict | None) -> tuple[int, int]:
@@ -104,6 +121,7 @@ def evaluate(args) -> dict:
     mot_vis = mot.vis_array()
     known = np.isfinite(mot_vis)
     mot_known = mot.subset(np.flatnonzero(known))
+    synth_crops, synth_vis = synthetic_occlusion_set(market, seed=args.seed)
     rows = []
     for kind, model, size, has_vis, ckpt, label in loaded:
         t = time.time()
@@ -125,6 +143,11 @@ def evaluate(args) -> dict:
             row["vis_corr"] = float(np.corrcoef(v, mot_known.vis_array())[0, 1]) if len(v) > 2 else float("nan")
         else:
             row["vis_mae"] = None
+        if has_vis:
+            _, v = batched_embed(model, synth_crops, size, True, batch_size=args.batch_size, device=device)
+            row["vis_mae_synthetic"] = float(np.mean(np.abs(v - synth_vis)))
+        else:
+            row["vis_mae_synthetic"] = None
         if ckpt is not None and kind == "mifnet":
             row["checkpoint"] = str(args.checkpoint or "packaged")
         row["seconds"] = round(time.time() - t, 1)
@@ -132,21 +155,24 @@ def evaluate(args) -> dict:
     result = {
         "protocol": "all-vs-all across cameras (same-identity same-camera gallery images removed), cosine distance",
         "market_root": str(market_root), "eval_ids": eval_ids, "split_seed": split_seed,
-        "eval_pids": split.eval_pids, "mot_eval": [str(sources.resolve(sources.split_stride(s, 1)[0])) for s in mot_seqs],
+        "eval_pids": split.eval_pids,
+        "mot_eval": [str(sources.resolve(sources.split_stride(s, 1)[0])) for s in mot_seqs],
         "mot_vis_crops": int(len(mot_known)),
         "vis_mae_always_one": float(np.mean(np.abs(1.0 - mot_known.vis_array()))) if len(mot_known) else None,
+        "synthetic_vis_mae_always_one": float(np.mean(np.abs(1.0 - synth_vis))),
         "flip": bool(args.flip), "rows": rows, "seconds": round(time.time() - t0, 1),
     }
     return result
 
 
 def format_table(result: dict) -> str:
-    head = ["model", "input", "params", "rank-1", "rank-5", "mAP", "vis MAE"]
+    head = ["model", "input", "params", "rank-1", "rank-5", "mAP", "vis MAE (MOT)", "vis MAE (synthetic)"]
     lines = []
     for r in result["rows"]:
         lines.append([r["label"], r["input"], f"{r['params']:,}", f"{100 * r['rank1']:.1f}",
                       f"{100 * r['rank5']:.1f}", f"{100 * r['mAP']:.1f}",
-                      "-" if r["vis_mae"] is None else f"{r['vis_mae']:.3f}"])
+                      "-" if r["vis_mae"] is None else f"{r['vis_mae']:.3f}",
+                      "-" if r.get("vis_mae_synthetic") is None else f"{r['vis_mae_synthetic']:.3f}"])
     widths = [max(len(h), *(len(l[i]) for l in lines)) for i, h in enumerate(head)]
     fmt = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
     out = [fmt(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [fmt(l) for l in lines]
@@ -155,7 +181,9 @@ def format_table(result: dict) -> str:
                f"{r0.get('num_images', 0)} images, {r0.get('num_queries', 0)} queries; "
                f"visibility: {result['mot_vis_crops']} MOT crops"
                + (f" (always-1.0 MAE {result['vis_mae_always_one']:.3f})"
-                  if result["vis_mae_always_one"] is not None else ""))
+                  if result["vis_mae_always_one"] is not None else "")
+               + f"; synthetic: the held-out crops, half with a training-style occluder (always-1.0 MAE "
+                 f"{result['synthetic_vis_mae_always_one']:.3f})")
     return "\n".join(out)
 
 

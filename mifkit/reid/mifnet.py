@@ -11,8 +11,8 @@
   band (``vis_rows`` bands, so the head knows *where* along the body the evidence is), two linear layers and a
   sigmoid -> the visible fraction of the person in [0, 1].
 
-All convolutions are dense (no depthwise convs): with the few channels used here oneDNN runs dense 3x3 convs
-faster per crop on a CPU, and much faster in training, than pointwise + depthwise pairs.
+All convolutions are dense (no depthwise convs): at these widths a pointwise + depthwise variant was not clearly
+faster on the CPU in a quick comparison, so the simpler form was kept.
 
 The multi-task loss (paper Eq. 6) is :func:`mifnet_loss`.
 """
@@ -195,4 +195,5 @@ def visibility_rarity_weights(targets, bins: int = 10, clip: float = 10.0) -> "t
 
 
 def count_parameters(model: nn.Module, exclude_classifier: bool = True) -> int:
-    return sum(p.numel() for n, p in model.named_parameters() if not (exclude_classifier and n.startswith("classifier")))
+    return sum(p.numel() for n, p in model.named_parameters()
+               if not (exclude_classifier and n.startswith("classifier")))

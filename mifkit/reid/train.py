@@ -231,6 +231,8 @@ def train(args) -> dict:
     start_epoch, history, step = 0, [], 0
     resume_path = out_path.with_name(out_path.name + ".resume")
     if args.resume:
+        if not resume_path.is_file():
+            raise MifkitError("nothing to resume: no resume file beside the output", file=resume_path)
         state = torch.load(resume_path, map_location="cpu", weights_only=True)
         model.load_state_dict(state["state_dict"])
         opt.load_state_dict(state["optimizer_state"])
