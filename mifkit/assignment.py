@@ -108,7 +108,14 @@ def solve_sparse(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, c
     if rows.size == 0:
         return _empty()
     rows, cols, cost = _dedupe(rows, cols, cost, n_cols)
+    return solve_checked(rows, cols, cost, max_cost)
 
+
+def solve_checked(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
+                  max_cost: float) -> tuple[np.ndarray, np.ndarray]:
+    """`solve_sparse` for callers that already guarantee its input checks: intp index arrays of one
+    length, distinct (row, col) pairs, finite costs all <= max_cost, at least one pair. The checks
+    cost more than the matching itself on a typical frame, so the association's hot path skips them."""
     # Relabel the rows and columns that have a pair, densely, in increasing order.
     urows, r = np.unique(rows, return_inverse=True)
     ucols, c = np.unique(cols, return_inverse=True)

@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import chdtri  # imported here, not in the frame loop (scipy.stats takes seconds)
 
-from mifkit.assignment import solve_sparse
+from mifkit.assignment import solve_checked, solve_sparse
 from mifkit.errors import MifkitError
 from mifkit.params import param
 from mifkit.plugins import hookimpl
@@ -111,7 +111,7 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
     bd = d if best is None else d[best]
     if np.bincount(bd, minlength=n_dets).max() <= 1:
         return (t, d) if best is None else (t[best], bd)
-    return solve_sparse(n_tracks, n_dets, t, d, cost, max_cost)
+    return solve_checked(t, d, cost, max_cost)  # pairs come from the candidates: distinct, finite, allowed
 
 
 @dataclass(frozen=True)
