@@ -31,3 +31,15 @@ def needs_shared(path: Path) -> Path:
     if not path.exists():
         pytest.skip(f"{path} not available (../shared beside the repo)")
     return path
+
+
+@pytest.fixture
+def torch_one_thread():
+    """One torch intra-op thread for the test: on a shared 2-core machine two threads mostly wait for
+    each other. The previous setting is restored afterwards."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

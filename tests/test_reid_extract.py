@@ -17,12 +17,7 @@ from mifkit.reid.mifnet import MIFNet, MIFNetConfig
 DATA = Path(__file__).parent / "data" / "reid"
 
 
-@pytest.fixture(autouse=True)
-def restore_threads():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -13,13 +13,7 @@ from mifkit.reid.checkpoint import load_mifnet, read_checkpoint, save_checkpoint
 from mifkit.reid.mifnet import MIFNet, MIFNetConfig, mifnet_loss, visibility_rarity_weights
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # one intra-op thread: on a shared 2-core machine two OpenMP threads mostly wait for each other
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 SMALL = dict(widths=(8, 16, 16, 32), input_size=(64, 32), vis_channels=4, vis_hidden=8)

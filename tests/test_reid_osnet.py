@@ -17,13 +17,7 @@ from mifkit.reid.osnet import PACKAGED_SHA256, OSNet, load_osnet, packaged_weigh
 CROPS = sorted((Path(__file__).parent / "data" / "reid" / "crops").glob("*.jpg"))
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # one intra-op thread: on a shared 2-core machine two OpenMP threads mostly wait for each other
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
