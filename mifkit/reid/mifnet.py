@@ -113,15 +113,9 @@ class MIFNet(nn.Module):
         self._init_weights()
 
     def _init_weights(self) -> None:
-        for m in self.modules():
-            if isinstance(m, nn.Conv2d):
-                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-            elif isinstance(m, (nn.BatchNorm2d, nn.BatchNorm1d)):
-                nn.init.ones_(m.weight)
-                nn.init.zeros_(m.bias)
-            elif isinstance(m, nn.Linear):
-                nn.init.normal_(m.weight, 0, 0.01)
-                nn.init.zeros_(m.bias)
+        from mifkit.reid.osnet import init_weights
+
+        init_weights(self)
         # zero-init the last BN of each residual branch: every block starts as (projected) identity
         for blk in (self.block1, self.block2, self.block3):
             nn.init.zeros_(blk.fuse[1].weight)
