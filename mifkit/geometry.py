@@ -5,27 +5,23 @@ from __future__ import annotations
 import numpy as np
 
 
-def tlwh_to_tlbr(boxes: np.ndarray) -> np.ndarray:
-    out = np.array(boxes, dtype=np.float64, copy=True)
-    out[..., 2:4] += out[..., 0:2]
-    return out
-
-
-def tlbr_to_tlwh(boxes: np.ndarray) -> np.ndarray:
-    out = np.array(boxes, dtype=np.float64, copy=True)
-    out[..., 2:4] -= out[..., 0:2]
-    return out
-
-
 def pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of row i of `a` with row i of `b` (both (P, 4)): the sparse, per-candidate form."""
+    """IoU of row i of `a` with row i of `b` (both (P, 4)): the sparse, per-candidate form.
+
+    Written with few, in-place numpy calls (no np.clip, a masked divide only when a union is empty):
+    it runs on every frame's candidate pairs."""
     iw = np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0])
     ih = np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1])
-    inter = np.clip(iw, 0.0, None) * np.clip(ih, 0.0, None)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a + area_b - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    np.maximum(iw, 0.0, out=iw)
+    np.maximum(ih, 0.0, out=ih)
+    inter = iw * ih
+    union = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    union += (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union -= inter
+    ok = union > 0
+    if ok.all():
+        return inter / union
+    return np.divide(inter, union, out=np.zeros_like(inter), where=ok)
 
 
 def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -119,9 +119,11 @@ def test_reconnection_round_matches_lost_tracks_by_mahalanobis_only_when_enabled
     assert pairs(on.associate(prob(1, 2.0))) == set()  # not lost: round 1 needs overlap
 
 
-def test_fast_pair_iou_is_bit_identical_to_geometry():
-    from mifkit.geometry import pair_iou
-    from mifkit_plugins.association import fast_pair_iou
+def test_pair_iou_is_bit_identical_to_the_dense_formula():
+    from mifkit.geometry import iou_matrix, pair_iou
+
+    def reference(a, b):
+        return np.diagonal(iou_matrix(a, b)).copy() if len(a) else np.zeros(0)
 
     rng = np.random.default_rng(9)
     for n in (0, 1, 7, 60):
@@ -130,6 +132,6 @@ def test_fast_pair_iou_is_bit_identical_to_geometry():
             q = rng.uniform(0, 100, (n, 2))
             a = np.hstack([p, p + rng.uniform(-5, 50, (n, 2))])  # some boxes have negative size
             b = np.hstack([q, q + rng.uniform(-5, 50, (n, 2))])
-            assert np.array_equal(fast_pair_iou(a, b), pair_iou(a, b))
+            assert np.array_equal(pair_iou(a, b), reference(a, b))
     z = np.zeros((2, 4))
-    assert np.array_equal(fast_pair_iou(z, z), pair_iou(z, z))  # empty unions -> 0
+    assert np.array_equal(pair_iou(z, z), reference(z, z))  # empty unions -> 0

@@ -29,28 +29,12 @@ from scipy.special import chdtri  # imported here, not in the frame loop (scipy.
 
 from mifkit.assignment import solve_checked, solve_sparse
 from mifkit.errors import MifkitError
+from mifkit.geometry import pair_iou
 from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import AssociationInput, AssociationStage, Matches
 
 _EMPTY = np.zeros(0, dtype=np.intp)
-
-
-def fast_pair_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """`mifkit.geometry.pair_iou`, bit for bit, in fewer and cheaper numpy calls (no np.clip, no
-    masked divide unless a union is empty): about 3x faster on the few dozen pairs of a frame."""
-    iw = np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0])
-    ih = np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1])
-    np.maximum(iw, 0.0, out=iw)
-    np.maximum(ih, 0.0, out=ih)
-    inter = iw * ih
-    union = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    union += (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union -= inter
-    ok = union > 0
-    if ok.all():
-        return inter / union
-    return np.divide(inter, union, out=np.zeros_like(inter), where=ok)
 
 
 @dataclass(frozen=True)
@@ -67,7 +51,7 @@ class IoUAssociation(AssociationStage):
 
     def associate(self, problem: AssociationInput) -> Matches:
         c = problem.candidates
-        iou = fast_pair_iou(problem.track_boxes[c.track_idx], problem.detections.boxes[c.det_idx])
+        iou = pair_iou(problem.track_boxes[c.track_idx], problem.detections.boxes[c.det_idx])
         rows, cols = solve_sparse(c.n_tracks, c.n_dets, c.track_idx, c.det_idx, 1.0 - iou,
                                   1.0 - self.params.min_iou)
         return Matches(rows, cols)
@@ -157,7 +141,7 @@ class MifAssociation(AssociationStage):
         pair_high = high_det[d_idx]
         md = problem.motion_distance
         gate = chi2_gate(problem.motion_dof, p.gate_probability)
-        iou = fast_pair_iou(problem.track_boxes[t_idx], problem.detections.boxes[d_idx])
+        iou = pair_iou(problem.track_boxes[t_idx], problem.detections.boxes[d_idx])
 
         # round 1
         cost = 1.0 - iou

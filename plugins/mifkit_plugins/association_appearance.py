@@ -19,25 +19,18 @@ by IoU alone. Without an appearance distance the stage is the same rounds with w
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Literal
 
 import numpy as np
 
 from mifkit.assignment import solve_sparse
 from mifkit.geometry import pair_iou
+from mifkit_plugins.association import chi2_gate
 from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import AssociationInput, AssociationStage, Matches
 
 _EMPTY = np.zeros(0, dtype=np.intp)
-
-
-@lru_cache(maxsize=None)
-def _chi2_gate(dof: int, probability: float) -> float:
-    from scipy.stats import chi2
-
-    return float(chi2.ppf(probability, dof))
 
 
 @dataclass(frozen=True)
@@ -86,7 +79,7 @@ class MiftAssociation(AssociationStage):
         # the Mahalanobis gate (its covariance has grown with every missed frame)
         near = iou >= p.min_iou
         if md is not None:
-            gate = _chi2_gate(problem.motion_dof, p.gate_probability)
+            gate = chi2_gate(problem.motion_dof, p.gate_probability)
             near |= ~tracked & (md <= gate) & (problem.tracks.hits[t_idx] >= p.gate_min_hits)
         allowed = pair_high & near
         if p.motion_cost == "mahalanobis" and md is not None:
