@@ -58,7 +58,7 @@ def _effective_limit(cost: np.ndarray, max_cost: float, n: int) -> tuple[np.ndar
 def _lapjv(matrix: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
     """lapjv on a dense matrix whose impossible entries already exceed `limit`."""
     x = lap.lapjv(matrix, extend_cost=True, cost_limit=limit, return_cost=False)[0]
-    rows = np.flatnonzero(x >= 0)
+    rows = (x >= 0).nonzero()[0]
     cols = x[rows].astype(np.intp)
     keep = matrix[rows, cols] <= limit
     return rows[keep].astype(np.intp), cols[keep]
@@ -117,8 +117,8 @@ def solve_checked(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
     length, distinct (row, col) pairs, finite costs all <= max_cost, at least one pair. The checks
     cost more than the matching itself on a typical frame, so the association's hot path skips them."""
     # Relabel the rows and columns that have a pair, densely, in increasing order.
-    urows, r = np.unique(rows, return_inverse=True)
-    ucols, c = np.unique(cols, return_inverse=True)
+    urows, r = _relabel(rows)
+    ucols, c = _relabel(cols)
     nr, nc = urows.size, ucols.size
     cost, limit = _effective_limit(cost, max_cost, min(nr, nc))
 
@@ -167,6 +167,18 @@ def solve_checked(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
     mc = np.concatenate(out_c)
     order = np.argsort(mr, kind="stable")
     return urows[mr[order]], ucols[mc[order]]
+
+
+def _relabel(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(x, return_inverse=True)`` for small non-negative indices, without a sort (a
+    presence mask over 0..max): several times faster on the few dozen pairs of a frame."""
+    n = int(x.max()) + 1
+    present = np.zeros(n, dtype=bool)
+    present[x] = True
+    values = present.nonzero()[0]
+    label = np.empty(n, dtype=np.intp)
+    label[values] = np.arange(values.size)
+    return values, label[x]
 
 
 def _cheapest(a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> np.ndarray:

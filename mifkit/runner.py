@@ -208,7 +208,7 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
         if n_dets:
             unmatched = np.ones(n_dets, dtype=bool)
             unmatched[m_dets] = False
-            new = lifecycle.spawn(dets, np.flatnonzero(unmatched), frame)
+            new = lifecycle.spawn(dets, unmatched.nonzero()[0], frame)
             if len(new):
                 t10 = clock()
                 cols = {"motion": motion.init_state(dets.boxes[new], frame)}
@@ -227,7 +227,7 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
         view = store.view()
         if len(store):
             report = lifecycle.report(view, frame)
-            rep_rows = np.flatnonzero(report)
+            rep_rows = report.nonzero()[0]
             if len(rep_rows):
                 if use_det_boxes:
                     det_of = np.full(len(store), -1, dtype=np.intp)

@@ -81,13 +81,13 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
     new_track = np.empty(n, dtype=bool)
     new_track[0] = True
     np.not_equal(t[1:], t[:-1], out=new_track[1:])
-    starts = np.flatnonzero(new_track)
+    starts = new_track.nonzero()[0]
     if len(starts) == n:  # one pair per track
         best = None
     else:
         seg = np.cumsum(new_track) - 1
         at_min = cost == np.minimum.reduceat(cost, starts)[seg]
-        idx = np.flatnonzero(at_min)
+        idx = at_min.nonzero()[0]
         first = np.empty(len(idx), dtype=bool)
         first[0] = True
         np.not_equal(seg[idx[1:]], seg[idx[:-1]], out=first[1:])
@@ -149,7 +149,7 @@ class MifAssociation(AssociationStage):
         if md is not None and p.use_gate:
             allowed &= (md <= gate) | (problem.tracks.hits[t_idx] < p.gate_min_hits)
         max_cost = 1.0 - p.min_iou
-        sel = np.flatnonzero(allowed)
+        sel = allowed.nonzero()[0]
         rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], max_cost)
         out_rows, out_cols = [rows], [cols]
         if len(rows) == c.n_tracks:  # every track matched: nothing left for rounds 2 and 3
@@ -163,7 +163,7 @@ class MifAssociation(AssociationStage):
             allowed = ~pair_high
             allowed &= iou >= p.low_min_iou
             allowed &= (free_t & (problem.tracks.time_since_update == 1))[t_idx]
-            sel = np.flatnonzero(allowed)
+            sel = allowed.nonzero()[0]
             if len(sel):
                 rows2, cols2 = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel],
                                       1.0 - p.low_min_iou)
@@ -179,7 +179,7 @@ class MifAssociation(AssociationStage):
             lost = free_t & (gap >= 2) & (gap <= p.max_time_gap) & (problem.tracks.hits >= p.gate_min_hits)
             if lost.any():
                 allowed = pair_high & lost[t_idx] & free_d[d_idx] & (md <= gate)
-                sel = np.flatnonzero(allowed)
+                sel = allowed.nonzero()[0]
                 if len(sel):
                     rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], md[sel] / gate, 1.0)
                     out_rows.append(rows)

@@ -95,7 +95,7 @@ class IoUBlocking(BlockingStage):
         dx1, dy1, dx2, dy2 = _extent(detections.boxes)
         # Tracks in chunks whose (rows, D) masks stay cache-resident (about 2x faster than one
         # (T, D) pass at T = D = 3000). Per chunk: one boolean pass per side, combined in place; NaN
-        # compares False, so a NaN box never matches. flatnonzero + divmod is several times faster
+        # compares False, so a NaN box never matches. A flat nonzero + divmod is several times faster
         # than the 2-D np.nonzero and gives the same (track, detection) order.
         rows = max(1, _IOU_CHUNK // n_d)
         found = []
@@ -105,7 +105,7 @@ class IoUBlocking(BlockingStage):
             hit &= dx2[None, :] >= rx1[s:e, None]
             hit &= dy1[None, :] <= ry2[s:e, None]
             hit &= dy2[None, :] >= ry1[s:e, None]
-            flat = np.flatnonzero(hit)
+            flat = hit.ravel().nonzero()[0]
             if s:
                 flat += s * n_d
             found.append(flat)
