@@ -112,7 +112,7 @@ class MifParams:
     second_round: bool = param(True, "round 2: low-score detections for tracks matched in the previous frame")
     low_min_iou: float = param(0.5, "round 2: least IoU of a pair", ge=0.0, le=1.0)
     reconnect: bool = param(False, "round 3: Mahalanobis-gated reconnection of lost tracks (it cost "
-                                   "1.4 HOTA on MOT17 train: see docs/motion.md)")
+                                   "0.4 HOTA with pipelines/mi.yaml on MOT17 train: see docs/motion.md)")
     max_time_gap: int = param(10, "round 3: lost tracks up to this many frames since their last match "
                                   "(the paper's time gap for camera-motion scenes)", ge=1)
 
