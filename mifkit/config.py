@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from mifkit.errors import MifkitError
+from mifkit.errors import MifkitError, read_text_file
 from mifkit.params import as_dict, build_params, param
 from mifkit.plugins import Registry
 from mifkit.stages import KINDS
@@ -74,12 +74,7 @@ class Pipeline:
 
 
 def _load_located(path: Path) -> tuple[Any, Locations]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MifkitError("pipeline file not found", file=path) from None
-    except UnicodeDecodeError:
-        raise MifkitError("pipeline file is not UTF-8 text", file=path) from None
+    text = read_text_file(path, "pipeline file")
     loader = yaml.SafeLoader(text)
     try:
         node = loader.get_single_node()

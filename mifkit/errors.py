@@ -25,3 +25,16 @@ class MifkitError(Exception):
             where = self.file if self.line is None else f"{self.file}:{self.line}"
         parts = [p for p in (where, self.key) if p]
         return ": ".join(parts + [self.message])
+
+
+
+def read_text_file(path: str | Path, what: str, encoding: str = "utf-8") -> str:
+    """The text of a user's file, or a MifkitError naming the file and what it was expected to be."""
+    try:
+        return Path(path).read_text(encoding=encoding)
+    except FileNotFoundError:
+        raise MifkitError(f"{what} not found", file=path) from None
+    except UnicodeDecodeError:
+        raise MifkitError(f"{what} is not UTF-8 text", file=path) from None
+    except OSError as err:
+        raise MifkitError(f"cannot read {what}: {err.strerror or err}", file=path) from None

@@ -43,7 +43,7 @@ from typing import Iterator
 
 import numpy as np
 
-from mifkit.errors import MifkitError
+from mifkit.errors import MifkitError, read_text_file
 from mifkit.io.atomic import atomic_write_text
 
 __all__ = ["evaluate", "format_table", "write_json", "COMBINED", "TRACKER_NAME"]
@@ -305,12 +305,7 @@ def _split(line: str) -> list[str]:
 
 def _normalised_results(path: Path, seq: _Sequence) -> str:
     """Validate one MOTChallenge result file; return it in the canonical form TrackEval reads."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise MifkitError("not a text file (cannot decode as UTF-8)", file=path) from None
-    except OSError as err:
-        raise MifkitError(f"cannot read result file: {err.strerror or err}", file=path) from None
+    text = read_text_file(path, "result file", encoding="utf-8-sig")
 
     out: list[str] = []
     seen: dict[tuple[int, int], int] = {}

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mifkit.errors import MifkitError
+from mifkit.errors import MifkitError, read_text_file
 from mifkit.io.atomic import atomic_write_text
 
 _DETECTOR_SUFFIX = re.compile(r"-(DPM|FRCNN|SDP)$")
@@ -90,14 +90,7 @@ def read_camera_motion(path: str | os.PathLike, n_frames: int | None = None,
         raise ValueError(f"first_frame must be >= 1, got {first_frame}")
     if n_frames is not None and n_frames < 0:
         raise ValueError(f"n_frames must be >= 0, got {n_frames}")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MifkitError("camera-motion file not found", file=path) from None
-    except UnicodeDecodeError:
-        raise MifkitError("camera-motion file is not UTF-8 text", file=path) from None
-    except OSError as err:
-        raise MifkitError(f"cannot read camera-motion file: {err.strerror or err}", file=path) from None
+    text = read_text_file(path, "camera-motion file")
 
     lines = text.splitlines()
     while lines and not lines[-1].strip():  # blank lines at the end are harmless

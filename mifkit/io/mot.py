@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mifkit.errors import MifkitError
+from mifkit.errors import MifkitError, read_text_file
 from mifkit.io.atomic import atomic_write_text
 from mifkit.stages import SequenceInfo
 
@@ -92,12 +92,7 @@ class DetectionTable:
 
 def _parse_rows(path: Path, min_cols: int, what: str) -> np.ndarray:
     """Parse a comma-separated numeric file strictly; errors name the file and line."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MifkitError(f"missing {what}", file=path) from None
-    except UnicodeDecodeError:
-        raise MifkitError(f"{what} is not a UTF-8 text file", file=path) from None
+    text = read_text_file(path, what)
     fast = _parse_fast(text, min_cols)
     if fast is not None:
         return fast
