@@ -117,7 +117,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="one MOTChallenge sequence folder or a folder of them")
     p.add_argument("--out", required=True, help="folder for <sequence>.txt result files")
     p.add_argument("--camera-motion", help="folder of per-frame camera-motion files (GMC-<seq>.txt); "
-                                           "read when present, written as a cache when computed")
+                                           "read when present, written as a cache (with a record of the camera "
+                                           "settings, recomputed when they change) when computed")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a pipeline key, e.g. motion.params.alpha=1.3 (repeatable)")
     p.add_argument("--jobs", type=int, default=1, help="sequences tracked in parallel")

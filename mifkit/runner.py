@@ -78,7 +78,10 @@ class CameraMotionSource:
     """Per-frame camera warps: from a camera-motion file when one exists, else from the camera stage.
 
     With a camera-motion folder given, warps computed from images are written there afterwards
-    (same format), so a second run reads them instead of recomputing."""
+    (same format) with a source record of the camera stage and its parameters, so a second run with
+    the same settings reads them instead of recomputing, and a run with other settings recomputes
+    (and replaces them) instead of using stale warps. A file without a source record is an input
+    (the shared GMC files): it is used as given."""
 
     def __init__(self, stage: Stage, seq: SequenceInfo, directory: Path | None, motion_name: str) -> None:
         from mifkit.camera import files
@@ -90,10 +93,16 @@ class CameraMotionSource:
         self.cached: np.ndarray | None = None
         self.computed: list[np.ndarray] = []
         self.path = None
+        self.stale = False  # a cache of other camera settings was found and is recomputed
+        self.source = files.canonical_source({"use": stage.name, "params": _params_record(stage.params)}) \
+            if stage.active else None
         if directory is not None:
             self.path = files.find_camera_motion(directory, seq.name)
             if self.path is not None:
-                self.cached = files.read_camera_motion(self.path, n_frames=seq.length)
+                recorded = files.read_camera_source(self.path)
+                self.stale = recorded is not None and self.source is not None and recorded != self.source
+                if not self.stale:
+                    self.cached = files.read_camera_motion(self.path, n_frames=seq.length)
         if self.cached is None:
             if not stage.active:
                 where = f" and no {files.camera_motion_filename(seq.name)} in {directory}" if directory else ""
@@ -101,8 +110,12 @@ class CameraMotionSource:
                                   f"'none'{where}; set camera.use (e.g. ecc) or pass --camera-motion DIR",
                                   key="camera.use")
             if not seq.has_images:
-                where = f"no {files.camera_motion_filename(seq.name)} in {directory}" if directory else \
-                    "no --camera-motion folder was given"
+                if self.stale:
+                    where = f"{self.path} was computed with other camera settings ({files.source_path(self.path)})"
+                elif directory:
+                    where = f"no {files.camera_motion_filename(seq.name)} in {directory}"
+                else:
+                    where = "no --camera-motion folder was given"
                 raise MifkitError(f"motion stage '{motion_name}' needs camera motion for sequence '{seq.name}': "
                                   f"it has no images and {where}", key="--camera-motion")
 
@@ -119,9 +132,20 @@ class CameraMotionSource:
 
             target = Path(self.directory) / files.camera_motion_filename(self.seq.name)
             try:
+                # An empty record (matches no camera stage) while the warps are replaced, then the real
+                # one: a crash in between never leaves a record that vouches for the wrong warps.
+                files.write_camera_source(target, {})
                 files.write_camera_motion(target, np.stack(self.computed))
+                files.write_camera_source(target, self.source or {})
             except OSError:
                 pass  # a read-only cache folder is fine: the run's result does not depend on it
+
+
+def _params_record(params) -> dict:
+    """A stage's parameters as a plain dict (for the camera-motion cache's source record)."""
+    import dataclasses
+
+    return dataclasses.asdict(params) if dataclasses.is_dataclass(params) else {}
 
 
 def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, options: RunOptions,
@@ -259,6 +283,8 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
     rows = np.concatenate(out_rows) if out_rows else np.zeros((0, 7))
     rows = lifecycle.finalize(rows)
     stats: dict[str, float | int] = {}
+    if cam_source is not None and cam_source.stale:
+        stats["camera_motion.stale_cache_recomputed"] = 1
     for kind, stage in stages.items():
         for k, v in stage.stats().items():
             stats[f"{kind}.{k}"] = v

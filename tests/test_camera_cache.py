@@ -50,3 +50,75 @@ def test_motion_with_camera_needs_images_or_files(cli, tmp_path):
 
     code, _, err = cli("run", ROOT / "pipelines" / "mi.yaml", "--data", MINI_SEQ, "--out", tmp_path, "--quiet")
     assert code == 2 and "camera" in err and "--camera-motion" in err
+
+
+def test_cache_records_its_camera_settings_and_other_settings_recompute(cli, tmp_path):
+    import json
+
+    seq = short_sequence(tmp_path)
+    cache = tmp_path / "gmc"
+    cache.mkdir()
+    pipeline = ROOT / "pipelines" / "kalman_ecc.yaml"
+    base = ("run", pipeline, "--data", seq, "--set", "camera.use=ecc", "--quiet")
+    assert cli(*base, "--camera-motion", cache, "--out", tmp_path / "a")[0] == 0
+    record = json.loads((cache / "GMC-TUD-Campus-short.source.json").read_text())
+    assert record["use"] == "ecc" and record["params"]["gauss_filt_size"] == 5
+
+    # Other ECC settings: the cached warps are stale, so they are recomputed and replaced.
+    other = ("--set", "camera.params.gauss_filt_size=3")
+    code, out, _ = cli(*base, *other, "--camera-motion", cache, "--out", tmp_path / "b")
+    assert code == 0
+    assert f"camera.ecc_calls: {FRAMES}" in out and "camera_motion.stale_cache_recomputed: 1" in out
+    record = json.loads((cache / "GMC-TUD-Campus-short.source.json").read_text())
+    assert record["params"]["gauss_filt_size"] == 3
+    assert cli(*base, *other, "--out", tmp_path / "fresh")[0] == 0  # no cache at all
+    result = "TUD-Campus-short.txt"
+    assert (tmp_path / "b" / result).read_bytes() == (tmp_path / "fresh" / result).read_bytes()
+
+    # The same settings again: read back, nothing recomputed.
+    code, out, _ = cli(*base, *other, "--camera-motion", cache, "--out", tmp_path / "c")
+    assert code == 0 and "camera.ecc_calls: 0" in out and "stale" not in out
+    assert (tmp_path / "c" / result).read_bytes() == (tmp_path / "fresh" / result).read_bytes()
+
+
+def test_file_without_a_source_record_is_an_input_used_as_given(cli, tmp_path):
+    from mifkit.camera.files import read_camera_motion, write_camera_motion
+    import numpy as np
+
+    seq = short_sequence(tmp_path)
+    given = tmp_path / "given"
+    warps = np.tile(np.eye(2, 3), (FRAMES, 1, 1))
+    warps[1:, 0, 2] = 3.0  # a 3 px pan per frame that ECC would not find on these frames
+    write_camera_motion(given / "GMC-TUD-Campus-short.txt", warps)
+    before = (given / "GMC-TUD-Campus-short.txt").read_bytes()
+    code, out, _ = cli("run", ROOT / "pipelines" / "kalman_ecc.yaml", "--data", seq, "--set", "camera.use=ecc",
+                       "--camera-motion", given, "--out", tmp_path / "a", "--quiet")
+    assert code == 0 and "camera.ecc_calls: 0" in out
+    assert (given / "GMC-TUD-Campus-short.txt").read_bytes() == before
+    assert not (given / "GMC-TUD-Campus-short.source.json").exists()
+    assert np.array_equal(read_camera_motion(given / "GMC-TUD-Campus-short.txt"), warps)
+
+
+def test_stale_cache_without_images_is_a_clear_error(tmp_path):
+    """A camera stage that needs no images (a plugin's, say) cannot recompute a stale cache on a
+    sequence without images: the error names the cache and its source record."""
+    from conftest import MINI_SEQ
+    from mifkit.camera.files import camera_motion_filename, write_camera_motion, write_camera_source
+    from mifkit.errors import MifkitError
+    from mifkit.io.mot import read_seqinfo
+    from mifkit.runner import CameraMotionSource
+    import numpy as np
+    import pytest
+
+    class ImagelessCamera:
+        name, active, params = "imageless", True, None
+
+    info = read_seqinfo(MINI_SEQ)
+    cache = tmp_path / "gmc"
+    target = cache / camera_motion_filename(info.name)
+    write_camera_motion(target, np.tile(np.eye(2, 3), (info.length, 1, 1)))
+    write_camera_source(target, {"use": "imageless", "params": {"other": 1}})
+    with pytest.raises(MifkitError, match="other camera settings.*source.json"):
+        CameraMotionSource(ImagelessCamera(), info, cache, "mi")
+    write_camera_source(target, {"use": "imageless", "params": {}})  # the same settings: read back
+    assert CameraMotionSource(ImagelessCamera(), info, cache, "mi").cached.shape == (info.length, 2, 3)

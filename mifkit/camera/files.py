@@ -11,10 +11,16 @@ pixels. The first line is the identity (there is no previous frame).
 A normal file starts at MOT frame 1, so line ``i`` is frame ``i + 1``. The ``gmc/MOT17_ablation`` files cover
 only the second half of a train sequence: their line ``j`` is frame ``floor(N/2) + 2 + j`` (N = seqLength);
 read them with ``first_frame=ablation_first_frame(N)``.
+
+A file the runner computed (a cache) has a *source* file beside it, ``GMC-<base>.source.json``, naming
+the camera stage and parameters that produced it, so a run with other camera settings recomputes
+instead of reading stale warps. A file without one (the shared GMC data, a user's own estimates) is an
+input, used as given.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -145,3 +151,34 @@ def format_camera_motion(warps: np.ndarray) -> str:
 def write_camera_motion(path: str | os.PathLike, warps: np.ndarray) -> Path:
     """Write (F, 2, 3) `warps` atomically in the shared GMC format; the same input gives the same bytes."""
     return atomic_write_text(path, format_camera_motion(warps))
+
+
+def source_path(path: str | os.PathLike) -> Path:
+    """``.../GMC-MOT17-05.txt`` -> ``.../GMC-MOT17-05.source.json``: where a cache records its producer."""
+    return Path(path).with_suffix(".source.json")
+
+
+def canonical_source(source: dict) -> dict:
+    """`source` as it reads back from its JSON file (tuples become lists, paths strings), for comparison."""
+    return json.loads(json.dumps(source, sort_keys=True, default=str))
+
+
+def read_camera_source(path: str | os.PathLike) -> dict | None:
+    """The recorded producer of the camera-motion file `path`; None when it has no source file (an input).
+
+    A source file that cannot be read or parsed reads as an empty record, which matches no camera
+    stage: the warps are then recomputed rather than trusted."""
+    side = source_path(path)
+    if not side.is_file():
+        return None
+    try:
+        record = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def write_camera_source(path: str | os.PathLike, source: dict) -> Path:
+    """Record (atomically) which camera stage and parameters produced the camera-motion file `path`."""
+    text = json.dumps(canonical_source(source), sort_keys=True, indent=1) + "\n"
+    return atomic_write_text(source_path(path), text)
