@@ -30,9 +30,11 @@ class EccParams:
         "euclidean", "ECC motion model: translation, euclidean (rotation + translation) or affine")
     max_iter: int = param(100, "ECC termination: maximum iterations", ge=1)
     eps: float = param(1e-5, "ECC termination: minimum correlation increment", gt=0.0)
-    gauss_filt_size: int = param(5, "Gaussian blur applied by ECC to both images (odd)", ge=1)
+    gauss_filt_size: int = param(5, "Gaussian blur applied by ECC to both images (odd); the estimator class "
+                                    "defaults to 3 (see docs/motion.md, camera motion from images)", ge=1)
     mask_detections: bool = param(False, "leave this frame's (and the previous frame's) detections out of the "
-                                         "alignment, so walking people do not drag the estimate")
+                                         "alignment, so walking people do not drag the estimate (more accurate "
+                                         "camera motion; for tracking, see docs/motion.md)")
     min_correlation: float = param(0.7, "a final correlation below this counts as a non-convergence "
                                         "(identity returned); 0 disables the check", ge=0.0, le=1.0)
 
