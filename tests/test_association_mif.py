@@ -107,6 +107,32 @@ def test_shortcut_solver_agrees_with_solve_sparse():
         assert list(got[0]) == sorted(got[0])  # rows sorted, like solve_sparse
 
 
+def test_shortcut_solver_is_optimal_with_ties():
+    """Costs on a coarse grid tie often: the shortcuts may then pick another optimum than the solver,
+    but never a worse one (same objective, a valid matching)."""
+    from mifkit.assignment import solve_sparse
+    from mifkit_plugins.association import _solve
+
+    def objective(rows, cols, cost_of, max_cost, nt, nd):
+        unmatched = (nt - len(rows)) + (nd - len(cols))
+        return sum(cost_of[(r, c)] for r, c in zip(rows, cols)) + max_cost / 2 * unmatched
+
+    rng = np.random.default_rng(11)
+    for i in range(600):
+        nt, nd = (int(v) for v in rng.integers(1, 8, 2))
+        c = Candidates.dense(nt, nd)
+        keep = rng.random(len(c)) < (0.3, 0.6, 0.9)[i % 3]
+        t, d = c.track_idx[keep], c.det_idx[keep]
+        cost = rng.integers(0, 4, len(t)) * 0.2  # 0, 0.2, 0.4, 0.6
+        cost_of = {(int(a), int(b)): float(v) for a, b, v in zip(t, d, cost)}
+        got = _solve(nt, nd, t, d, cost, 0.7)
+        want = solve_sparse(nt, nd, t, d, cost, 0.7)
+        assert len(set(got[0])) == len(got[0]) and len(set(got[1])) == len(got[1])
+        assert all((int(a), int(b)) in cost_of for a, b in zip(*got))
+        assert list(got[0]) == sorted(got[0])
+        assert np.isclose(objective(*got, cost_of, 0.7, nt, nd), objective(*want, cost_of, 0.7, nt, nd))
+
+
 def test_reconnection_round_matches_lost_tracks_by_mahalanobis_only_when_enabled():
     far = [300.0, 100.0, 350.0, 250.0]  # no overlap with the predicted box
     prob = lambda gap, md: problem([BOX], [far], [0.9], md=[md], gap=[gap])  # noqa: E731

@@ -71,8 +71,8 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
     sum over tracks of (max_cost - the track's cheapest cost) bounds the worth of any matching. When
     the tracks' cheapest pairs use distinct detections, taking them all reaches that bound: it is an
     optimal matching, found without the solver (the same argument `solve_sparse` makes after its own
-    set-up; ties go to the lowest detection, as there). `t` is sorted, being a selection of the
-    candidates in (track, detection) order."""
+    set-up; ties go to the lowest detection, as there), and likewise from the detections' side.
+    `t` is sorted, being a selection of the candidates in (track, detection) order."""
     n = len(t)
     if n == 0:
         return _EMPTY, _EMPTY
@@ -95,6 +95,18 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
     bd = d if best is None else d[best]
     if np.bincount(bd, minlength=n_dets).max() <= 1:
         return (t, d) if best is None else (t[best], bd)
+    # The same bound from the detections' side: if their cheapest pairs (ties: lowest track) use
+    # distinct tracks, those pairs are optimal. This settles most of the remaining frames.
+    order = np.lexsort((t, cost, d))
+    od = d[order]
+    first = np.empty(n, dtype=bool)
+    first[0] = True
+    np.not_equal(od[1:], od[:-1], out=first[1:])
+    col_best = order[first]
+    bt = t[col_best]
+    if np.bincount(bt, minlength=n_tracks).max() <= 1:
+        pick = col_best[np.argsort(bt, kind="stable")]
+        return t[pick], d[pick]
     return solve_checked(t, d, cost, max_cost)  # pairs come from the candidates: distinct, finite, allowed
 
 
