@@ -24,7 +24,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["solve_sparse", "solve_dense"]
+__all__ = ["solve_sparse", "solve_checked", "solve_dense", "cheapest_pairs"]
 
 _DENSE_CELLS = 4096  # below this many rows x cols, one dense lapjv beats the component split
 
@@ -126,8 +126,8 @@ def solve_checked(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
     # row's cheapest cost) bounds any matching's worth. If the rows' cheapest pairs use distinct
     # columns, taking them all reaches the bound: optimal. The same holds with rows and columns
     # swapped. Blocking makes this the common case; it is decided per component further down.
-    row_best = _cheapest(r, c, cost)  # one pair per row, rows ascending
-    col_best = _cheapest(c, r, cost)  # one pair per column
+    row_best = cheapest_pairs(r, c, cost)  # one pair per row, rows ascending
+    col_best = cheapest_pairs(c, r, cost)  # one pair per column
     row_claims = np.bincount(c[row_best], minlength=nc)
     col_claims = np.bincount(r[col_best], minlength=nr)
     if row_claims.max() <= 1:
@@ -181,7 +181,7 @@ def _relabel(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return values, label[x]
 
 
-def _cheapest(a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> np.ndarray:
+def cheapest_pairs(a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> np.ndarray:
     """Index of the cheapest pair of each a = 0..max (ties: lowest b), in order of a."""
     order = np.lexsort((b, cost, a))
     first = np.ones(order.size, dtype=bool)

@@ -27,7 +27,6 @@ class MifkitError(Exception):
         return ": ".join(parts + [self.message])
 
 
-
 def read_text_file(path: str | Path, what: str, encoding: str = "utf-8") -> str:
     """The text of a user's file, or a MifkitError naming the file and what it was expected to be."""
     try:

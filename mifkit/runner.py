@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -136,16 +136,14 @@ class CameraMotionSource:
                 # one: a crash in between never leaves a record that vouches for the wrong warps.
                 files.write_camera_source(target, {})
                 files.write_camera_motion(target, np.stack(self.computed))
-                files.write_camera_source(target, self.source or {})
+                files.write_camera_source(target, self.source)
             except OSError:
                 pass  # a read-only cache folder is fine: the run's result does not depend on it
 
 
 def _params_record(params) -> dict:
     """A stage's parameters as a plain dict (for the camera-motion cache's source record)."""
-    import dataclasses
-
-    return dataclasses.asdict(params) if dataclasses.is_dataclass(params) else {}
+    return asdict(params) if is_dataclass(params) else {}
 
 
 def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, options: RunOptions,

@@ -27,7 +27,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.special import chdtri  # imported here, not in the frame loop (scipy.stats takes seconds)
 
-from mifkit.assignment import solve_checked, solve_sparse
+from mifkit.assignment import cheapest_pairs, solve_checked, solve_sparse
 from mifkit.errors import MifkitError
 from mifkit.geometry import pair_iou
 from mifkit.params import param
@@ -97,12 +97,7 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
         return (t, d) if best is None else (t[best], bd)
     # The same bound from the detections' side: if their cheapest pairs (ties: lowest track) use
     # distinct tracks, those pairs are optimal. This settles most of the remaining frames.
-    order = np.lexsort((t, cost, d))
-    od = d[order]
-    first = np.empty(n, dtype=bool)
-    first[0] = True
-    np.not_equal(od[1:], od[:-1], out=first[1:])
-    col_best = order[first]
+    col_best = cheapest_pairs(d, t, cost)
     bt = t[col_best]
     if np.bincount(bt, minlength=n_tracks).max() <= 1:
         pick = col_best[np.argsort(bt, kind="stable")]
