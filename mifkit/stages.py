@@ -249,6 +249,19 @@ class AssociationStage(Stage):
         raise NotImplementedError
 
 
+class DetectorStage(Stage):
+    """Produces a frame's person detections. Not one of the tracker's per-frame kinds: a detector
+    feeds a `Tracker` from outside (`mifkit track`), so a user's own model plugs in the same way.
+
+    `detect` returns boxes x1, y1, x2, y2 in full-resolution pixels and the detector's raw scores
+    (any scale: the pipeline's `detections.score_scale` maps them onto the thresholds)."""
+
+    kind = "detector"
+
+    def detect(self, frame: Frame) -> Detections:
+        raise NotImplementedError
+
+
 class LifecycleStage(Stage):
     kind = "lifecycle"
 
@@ -281,4 +294,5 @@ KIND_BASES: dict[str, type[Stage]] = {
     "appearance": AppearanceStage,
     "association": AssociationStage,
     "lifecycle": LifecycleStage,
+    "detector": DetectorStage,
 }
