@@ -113,7 +113,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("run", help="track every sequence of a folder with a pipeline")
-    p.add_argument("pipeline", help="pipeline YAML")
+    p.add_argument("pipeline", help="pipeline YAML, or the name of a shipped one (mift, mi, kalman, ...)")
     p.add_argument("--data", required=True, help="one MOTChallenge sequence folder or a folder of them")
     p.add_argument("--out", required=True, help="folder for <sequence>.txt result files")
     p.add_argument("--camera-motion", help="folder of per-frame camera-motion files (GMC-<seq>.txt); "
@@ -138,7 +138,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_stages)
 
     p = sub.add_parser("show", help="print the fully resolved pipeline")
-    p.add_argument("pipeline")
+    p.add_argument("pipeline", help="pipeline YAML, or the name of a shipped one (mift, mi, kalman, ...)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.set_defaults(func=cmd_show)
 

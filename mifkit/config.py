@@ -17,6 +17,7 @@ import yaml
 
 from mifkit.errors import MifkitError, read_text_file
 from mifkit.params import as_dict, build_params, param
+from mifkit.pipeline_files import resolve_pipeline_path
 from mifkit.plugins import Registry
 from mifkit.stages import KINDS
 
@@ -191,7 +192,8 @@ def apply_overrides(data: dict, loc: Locations, overrides: list[str]) -> dict:
 
 
 def resolve_pipeline(path: str | Path, registry: Registry, overrides: list[str] | None = None) -> Pipeline:
-    path = Path(path)
+    """A validated pipeline from a YAML path or a shipped name (`mift`, `kalman`, ...)."""
+    path = resolve_pipeline_path(path)
     data, loc = _load_chain(path)
     data = apply_overrides(data, loc, list(overrides or []))
     return validate(data, loc, registry, source=path)
