@@ -46,7 +46,7 @@ import numpy as np
 from mifkit.errors import MifkitError, read_text_file
 from mifkit.io.atomic import atomic_write_text
 
-__all__ = ["evaluate", "format_table", "write_json", "COMBINED", "TRACKER_NAME"]
+__all__ = ["evaluate", "evaluate_raw", "format_table", "write_json", "COMBINED", "TRACKER_NAME"]
 
 COMBINED = "COMBINED"
 TRACKER_NAME = "mifkit"
@@ -111,6 +111,14 @@ def evaluate(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None = N
     `jobs` > 1 evaluates sequences in that many worker processes (TrackEval's USE_PARALLEL).
     Raises `MifkitError` for missing or malformed input.
     """
+    raw = evaluate_raw(results_dir, gt_dir, sequences=sequences, jobs=jobs)
+    return {seq: _flatten(res) for seq, res in raw.items()}
+
+
+def evaluate_raw(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None = None,
+                 jobs: int = 1) -> dict[str, dict]:
+    """`evaluate()` before flattening: TrackEval's own per-metric results (HOTA arrays over its 19
+    localisation thresholds included), per sequence and COMBINED, for plots of those curves."""
     results_dir = Path(os.path.abspath(results_dir))
     gt_dir = Path(os.path.abspath(gt_dir))
     if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
@@ -146,8 +154,8 @@ def evaluate(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None = N
     ordered = sorted(raw)
     combined = {name: metric.combine_sequences({seq: raw[seq][name] for seq in ordered})
                 for name, metric in metrics.items()}
-    out = {seq: _flatten(raw[seq]) for seq in ordered}
-    out[COMBINED] = _flatten(combined)
+    out = {seq: raw[seq] for seq in ordered}
+    out[COMBINED] = combined
     return out
 
 
@@ -391,9 +399,26 @@ def _quiet() -> Iterator[io.StringIO]:
             sink.close()
 
 
+TRACKEVAL_INSTALL = "pip install --no-deps trackeval==1.3.0"
+
+
 def _trackeval():
-    with _quiet():
-        import trackeval  # noqa: PLC0415  (heavy, and prints on import without pycocotools)
+    """TrackEval, imported on first use; where it is absent, a one-line error with the install command.
+
+    It is not a dependency of mifkit: TrackEval requires opencv-python, which would install a second
+    `cv2` over mifkit's opencv-python-headless, hence --no-deps (the libraries it imports, numpy,
+    scipy, matplotlib, pycocotools and tabulate, come with mifkit).
+    """
+    try:
+        with _quiet():
+            import trackeval  # noqa: PLC0415  (heavy, and prints on import without pycocotools)
+    except ModuleNotFoundError as err:
+        if err.name != "trackeval":
+            raise MifkitError(f"TrackEval is installed but cannot import {err.name!r}, a module it needs",
+                              key="eval") from None
+        raise MifkitError(f"mifkit eval needs TrackEval, which is not installed: {TRACKEVAL_INSTALL} "
+                          "(--no-deps: its opencv-python requirement would clash with mifkit's "
+                          "opencv-python-headless over the cv2 module)", key="eval") from None
     return trackeval
 
 
@@ -408,23 +433,18 @@ def _metric_objects() -> dict:
         }
 
 
-def _run_trackeval(root: Path, group: list[_Sequence], jobs: int) -> dict[str, dict]:
-    """Evaluate the sequences of one benchmark; returns {seq: {metric name: TrackEval result}}."""
-    trackeval = _trackeval()
-    benchmark = group[0].benchmark
-    gt_folders = {s.folder.parent for s in group}
-    if len(gt_folders) != 1:  # cannot happen with one gt_dir, but never guess
-        raise MifkitError("sequences of one evaluation must share a parent folder")
+def _dataset_config(root: Path, group: list[_Sequence], gt_folder: Path) -> dict:
+    """TrackEval's MotChallenge2DBox config for one benchmark's sequences, with a seqmap in `root`
+    (shared by the evaluation and the per-frame CLEAR events of `mifkit.events`)."""
     seqmap = root / "seqmap.txt"
     seqmap.write_text("name\n" + "".join(f"{s.name}\n" for s in group), encoding="utf-8")
-
     dataset_config = {
-        "GT_FOLDER": str(gt_folders.pop()),
+        "GT_FOLDER": str(gt_folder),
         "TRACKERS_FOLDER": str(root / "trackers"),
         "OUTPUT_FOLDER": str(root / "output"),
         "TRACKERS_TO_EVAL": [TRACKER_NAME],
         "CLASSES_TO_EVAL": [PEDESTRIAN],
-        "BENCHMARK": benchmark,
+        "BENCHMARK": group[0].benchmark,
         "SPLIT_TO_EVAL": "train",
         "INPUT_AS_ZIP": False,
         "PRINT_CONFIG": False,
@@ -438,6 +458,17 @@ def _run_trackeval(root: Path, group: list[_Sequence], jobs: int) -> dict[str, d
         "GT_LOC_FORMAT": "{gt_folder}/{seq}/gt/gt.txt",
         "SKIP_SPLIT_FOL": True,
     }
+    return dataset_config
+
+
+def _run_trackeval(root: Path, group: list[_Sequence], jobs: int) -> dict[str, dict]:
+    """Evaluate the sequences of one benchmark; returns {seq: {metric name: TrackEval result}}."""
+    trackeval = _trackeval()
+    benchmark = group[0].benchmark
+    gt_folders = {s.folder.parent for s in group}
+    if len(gt_folders) != 1:  # cannot happen with one gt_dir, but never guess
+        raise MifkitError("sequences of one evaluation must share a parent folder")
+    dataset_config = _dataset_config(root, group, gt_folders.pop())
     eval_config = {
         "USE_PARALLEL": jobs > 1 and len(group) > 1,
         "NUM_PARALLEL_CORES": max(1, min(jobs, len(group))),
