@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mifkit.errors import MifkitError
+from mifkit.io.paths import name_problem, safe_output_path
 
 ROW_KEYS = ("label", "pipeline", "set")
 TOP_KEYS = ("name", "description", "rows")
@@ -80,7 +81,7 @@ def load_ablation(path: str | Path) -> Ablation:
         if k not in TOP_KEYS:
             raise fail(f"unknown top-level key; allowed: {', '.join(TOP_KEYS)}", k)
     name = data.get("name", path.stem)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+    if name_problem(name) is not None or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         raise fail("expected a file-name-safe string (letters, digits, _ . -)", "name")
     description = data.get("description") or ""
     if not isinstance(description, str):
@@ -109,7 +110,11 @@ def load_ablation(path: str | Path) -> Ablation:
         if not isinstance(ref, str):
             raise fail("expected a path to a pipeline YAML (relative to this file)", *key, "pipeline")
         pipeline = (path.parent / ref)
-        if not pipeline.is_file():
+        try:
+            found = "\x00" not in ref and pipeline.is_file()
+        except OSError:  # e.g. a name longer than the file system allows
+            found = False
+        if not found:
             raise fail(f"pipeline {ref!r} not found (resolved to {pipeline})", *key, "pipeline")
         overrides = raw.get("set") or []
         if not isinstance(overrides, list) or not all(isinstance(s, str) and "=" in s for s in overrides):
@@ -209,8 +214,8 @@ def format_csv(results: list[RowResult]) -> str:
 def write_tables(results: list[RowResult], out: Path, name: str) -> tuple[Path, Path]:
     from mifkit.io.atomic import atomic_write_text
 
-    md = atomic_write_text(out / f"{name}.md", format_markdown(results))
-    cs = atomic_write_text(out / f"{name}.csv", format_csv(results))
+    md = atomic_write_text(safe_output_path(out, name, ".md"), format_markdown(results))
+    cs = atomic_write_text(safe_output_path(out, name, ".csv"), format_csv(results))
     return md, cs
 
 

@@ -16,6 +16,17 @@ class _Parser(argparse.ArgumentParser):
         raise MifkitError(message, key=self.prog)
 
 
+def positive_int(text: str) -> int:
+    """argparse type for --jobs: a whole number >= 1 (0 or -3 would silently mean one job)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
 def _registry():
     from mifkit.plugins import build_registry
 
@@ -77,10 +88,12 @@ def cmd_show(args) -> int:
 
 def cmd_run(args) -> int:
     from mifkit.config import resolve_pipeline
+    from mifkit.io.paths import check_output_dir
     from mifkit.runner import RunOptions, run, timing_table
 
     registry = _registry()
     pipeline = resolve_pipeline(args.pipeline, registry, args.set)
+    check_output_dir(args.out, key="--out")  # before any tracking: a read-only --out is found now
     if args.camera_motion is not None and not Path(args.camera_motion).is_dir():
         raise MifkitError("camera-motion folder not found", file=args.camera_motion, key="--camera-motion")
     options = RunOptions(camera_motion_dir=Path(args.camera_motion) if args.camera_motion else None,
@@ -99,7 +112,10 @@ def cmd_run(args) -> int:
 
 def cmd_eval(args) -> int:
     from mifkit.evaluation import evaluate, format_table, write_json
+    from mifkit.io.paths import check_output_file
 
+    if args.json:
+        check_output_file(args.json, key="--json")  # before the evaluation, not after it
     results = evaluate(Path(args.results), Path(args.gt), jobs=args.jobs)
     print(format_table(results))
     if args.json:
@@ -121,7 +137,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                                            "settings, recomputed when they change) when computed")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a pipeline key, e.g. motion.params.alpha=1.3 (repeatable)")
-    p.add_argument("--jobs", type=int, default=1, help="sequences tracked in parallel")
+    p.add_argument("--jobs", type=positive_int, default=1, help="sequences tracked in parallel")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
@@ -129,7 +145,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("results", help="folder of <sequence>.txt result files")
     p.add_argument("--gt", required=True, help="sequence folder or folder of sequences with gt/gt.txt")
     p.add_argument("--json", help="write the figures to this JSON file")
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--jobs", type=positive_int, default=1)
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("stages", help="list every registered stage with its parameters")

@@ -74,16 +74,76 @@ class Pipeline:
 # --------------------------------------------------------------------------- YAML with locations
 
 
-def _load_located(path: Path) -> tuple[Any, Locations]:
-    text = read_text_file(path, "pipeline file")
-    loader = yaml.SafeLoader(text)
+# Limits on a pipeline YAML, checked on the parser's event stream BEFORE any node is built, so a
+# "billion laughs" file (aliases of aliases) or 10k-deep nesting is refused in milliseconds instead
+# of expanding into gigabytes or overflowing the recursion of YAML's composer.
+MAX_YAML_BYTES = 1024 * 1024
+MAX_YAML_DEPTH = 64  # nested mappings / lists
+MAX_YAML_NODES = 100_000  # nodes after expanding every alias (pipelines hold a few hundred)
+MAX_EXTENDS_DEPTH = 16  # pipelines in one `extends:` chain
+MAX_PATH_BYTES = 1024  # an `extends:` path
+
+
+def _yaml_error(err: Exception, path: str | Path, text: str, prefix: str = "invalid YAML") -> MifkitError:
+    """A located one-line MifkitError from any PyYAML error (scanner, parser, reader, constructor)."""
+    if isinstance(err, yaml.reader.ReaderError):  # a control character or a bad byte in the text
+        line = text[:err.position].count("\n") + 1
+        char = err.character if isinstance(err.character, str) else chr(err.character)
+        return MifkitError(f"{prefix}: control character {char!r} is not allowed", file=path, line=line)
+    mark = getattr(err, "problem_mark", None) or getattr(err, "context_mark", None)
+    return MifkitError(f"{prefix}: {_yaml_problem(err)}", file=path,
+                       line=mark.line + 1 if mark is not None else None)
+
+
+def check_yaml_limits(text: str, source: str | Path) -> None:
+    """Refuse YAML text beyond MAX_YAML_BYTES, MAX_YAML_DEPTH or MAX_YAML_NODES (aliases expanded).
+
+    Walks the parser's events (the parser is iterative, unlike the composer), counting each alias
+    as the size of what it refers to, and stops at the first limit crossed."""
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_YAML_BYTES:
+        raise MifkitError(f"YAML larger than {MAX_YAML_BYTES} bytes (MAX_YAML_BYTES)", file=source)
+    sizes: dict[str, int] = {}  # anchor -> expanded node count
+    stack: list[list] = []  # open collections: [expanded size so far, anchor]
+    total = 0
     try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                stack.append([1, event.anchor])
+                total += 1
+                if len(stack) > MAX_YAML_DEPTH:
+                    raise MifkitError(f"YAML nested deeper than {MAX_YAML_DEPTH} levels (MAX_YAML_DEPTH)",
+                                      file=source, line=event.start_mark.line + 1)
+                continue
+            if isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                size, anchor = stack.pop()
+            elif isinstance(event, yaml.ScalarEvent):
+                size, anchor = 1, event.anchor
+                total += 1
+            elif isinstance(event, yaml.AliasEvent):
+                size, anchor = sizes.get(event.anchor, 1), None
+                total += size
+            else:
+                continue
+            if anchor is not None:
+                sizes[anchor] = size
+            if stack:
+                stack[-1][0] += size
+            if total > MAX_YAML_NODES:
+                raise MifkitError(f"YAML expands to more than {MAX_YAML_NODES} nodes (MAX_YAML_NODES; "
+                                  f"aliases count as what they repeat)", file=source,
+                                  line=event.start_mark.line + 1)
+    except yaml.YAMLError as err:
+        raise _yaml_error(err, source, text) from None
+
+
+def _load_located(path: Path) -> tuple[Any, Locations]:
+    text = read_text_file(path, "pipeline file", max_bytes=MAX_YAML_BYTES)
+    check_yaml_limits(text, path)
+    try:
+        loader = yaml.SafeLoader(text)
         node = loader.get_single_node()
     except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        problem = getattr(err, "problem", None) or str(err)
-        raise MifkitError(f"invalid YAML: {problem}", file=path,
-                          line=mark.line + 1 if mark is not None else None) from None
+        raise _yaml_error(err, path, text) from None
     locations: Locations = {}
     if node is None:
         return {}, locations
@@ -92,7 +152,11 @@ def _load_located(path: Path) -> tuple[Any, Locations]:
         if isinstance(n, yaml.MappingNode):
             out: dict = {}
             for knode, vnode in n.value:
-                k = loader.construct_object(knode, deep=True)
+                try:
+                    k = loader.construct_object(knode, deep=True)
+                except (yaml.YAMLError, ValueError, TypeError, OverflowError) as err:
+                    raise MifkitError(f"invalid YAML key: {_yaml_problem(err)}", file=path,
+                                      line=knode.start_mark.line + 1) from None
                 if not isinstance(k, str):
                     raise MifkitError(f"keys must be strings, got {k!r}", file=path, line=knode.start_mark.line + 1)
                 if k in out:
@@ -105,14 +169,24 @@ def _load_located(path: Path) -> tuple[Any, Locations]:
             return [walk(v, key + (str(i),)) for i, v in enumerate(n.value)]
         try:
             return loader.construct_object(n, deep=True)
-        except yaml.YAMLError as err:
-            raise MifkitError(f"invalid YAML value: {err}", file=path, line=n.start_mark.line + 1) from None
+        except (yaml.YAMLError, ValueError, TypeError, OverflowError) as err:
+            raise MifkitError(f"invalid YAML value: {_yaml_problem(err)}", file=path,
+                              line=n.start_mark.line + 1) from None
 
     try:
         data = walk(node, ())
     finally:
         loader.dispose()
     return data, locations
+
+
+def _yaml_problem(err: Exception) -> str:
+    """The first line of a construction error, without PyYAML's multi-line mark rendering."""
+    problem = getattr(err, "problem", None)
+    if problem:
+        return problem
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
 
 
 def _merge(base: Any, over: Any, base_loc: Locations, over_loc: Locations, key: Key) -> Any:
@@ -130,7 +204,13 @@ def _merge(base: Any, over: Any, base_loc: Locations, over_loc: Locations, key: 
 
 
 def _load_chain(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, Locations]:
-    path = path.resolve()
+    try:
+        path = path.resolve()
+    except (OSError, RuntimeError, ValueError) as err:
+        raise MifkitError(f"cannot resolve pipeline path: {type(err).__name__}", file=_short(path)) from None
+    if len(seen) >= MAX_EXTENDS_DEPTH:
+        raise MifkitError(f"`extends` chain longer than {MAX_EXTENDS_DEPTH} pipelines (MAX_EXTENDS_DEPTH)",
+                          file=path)
     if path in seen:
         chain = " -> ".join(str(p) for p in seen + (path,))
         raise MifkitError(f"`extends` forms a cycle: {chain}", file=path)
@@ -142,16 +222,34 @@ def _load_chain(path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict, Location
         return data, loc
     if not isinstance(base_ref, str):
         raise MifkitError("expected a path to a base pipeline", file=path, line=loc[("extends",)][1], key="extends")
+    line = loc[("extends",)][1]
+    shown = repr(base_ref) if len(base_ref) <= 80 else repr(base_ref[:77]) + "..."
+    if "\x00" in base_ref or len(base_ref.encode("utf-8", "surrogatepass")) > MAX_PATH_BYTES:
+        raise MifkitError(f"expected a path of at most {MAX_PATH_BYTES} bytes without NUL, got {shown}",
+                          file=path, line=line, key="extends")
+    if Path(base_ref).suffix.lower() not in (".yaml", ".yml"):
+        # Only pipeline files are read: a system file named here is never opened (nor echoed).
+        raise MifkitError(f"expected a .yaml or .yml pipeline file, got {shown}", file=path, line=line,
+                          key="extends")
     base_path = (path.parent / base_ref)
-    if not base_path.is_file():
-        raise MifkitError(f"base pipeline {base_ref!r} not found (resolved to {base_path})",
-                          file=path, line=loc[("extends",)][1], key="extends")
+    try:
+        found = base_path.is_file()
+    except (OSError, ValueError):
+        found = False
+    if not found:
+        raise MifkitError(f"base pipeline {shown} not found (resolved to {_short(base_path)})",
+                          file=path, line=line, key="extends")
     base, base_loc = _load_chain(base_path, seen + (path,))
     own = {k: v for k, v in data.items() if k != "extends"}
     base = {k: v for k, v in base.items() if k not in ("name", "description")}
     merged = _merge(base, own, base_loc, loc, ())
     base_loc.update({k: v for k, v in loc.items() if k != ("extends",)})
     return merged, base_loc
+
+
+def _short(path: str | Path) -> str:
+    text = str(path)
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 def parse_override(text: str) -> tuple[Key, Any]:
@@ -162,10 +260,14 @@ def parse_override(text: str) -> tuple[Key, Any]:
     key = tuple(part for part in dotted.strip().split("."))
     if not all(key):
         raise MifkitError(f"malformed key {dotted!r}", key="--set")
+    shown = repr(raw) if len(raw) <= 80 else repr(raw[:77]) + "..."
     try:
+        check_yaml_limits(raw, "--set")
         value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
-        raise MifkitError(f"value of {dotted} is not valid YAML: {raw!r}", key="--set") from None
+    except MifkitError as err:
+        raise MifkitError(f"value of {dotted} is not valid YAML: {err.message}", key="--set") from None
+    except (yaml.YAMLError, ValueError, TypeError, OverflowError):
+        raise MifkitError(f"value of {dotted} is not valid YAML: {shown}", key="--set") from None
     return key, value
 
 

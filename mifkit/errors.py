@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 
@@ -27,13 +29,31 @@ class MifkitError(Exception):
         return ": ".join(parts + [self.message])
 
 
-def read_text_file(path: str | Path, what: str, encoding: str = "utf-8") -> str:
-    """The text of a user's file, or a MifkitError naming the file and what it was expected to be."""
+# The largest user text file read (det/gt/result rows, camera-motion files, pipelines): MOT20's
+# biggest det.txt is about 40 MB. The bound keeps `/dev/zero` or a huge file from filling memory.
+MAX_TEXT_FILE_BYTES = 256 * 1024 * 1024
+
+
+def read_text_file(path: str | Path, what: str, encoding: str = "utf-8", *,
+                   max_bytes: int = MAX_TEXT_FILE_BYTES) -> str:
+    """The text of a user's file, or a MifkitError naming the file and what it was expected to be.
+
+    At most `max_bytes` are read (a device or a growing file cannot exhaust memory)."""
     try:
-        return Path(path).read_text(encoding=encoding)
+        with open(path, "rb") as handle:
+            if stat.S_ISCHR(os.fstat(handle.fileno()).st_mode) or stat.S_ISBLK(os.fstat(handle.fileno()).st_mode):
+                raise MifkitError(f"{what} is a device, not a file", file=path)
+            data = handle.read(max_bytes + 1)
     except FileNotFoundError:
         raise MifkitError(f"{what} not found", file=path) from None
-    except UnicodeDecodeError:
-        raise MifkitError(f"{what} is not UTF-8 text", file=path) from None
     except OSError as err:
         raise MifkitError(f"cannot read {what}: {err.strerror or err}", file=path) from None
+    if len(data) > max_bytes:
+        raise MifkitError(f"{what} is larger than {max_bytes} bytes", file=path)
+    try:
+        text = data.decode(encoding)
+    except UnicodeDecodeError as err:
+        line = data[:err.start].count(b"\n") + 1
+        raise MifkitError(f"{what} is not UTF-8 text", file=path, line=line) from None
+    # Universal newlines, as Path.read_text gives them (a file saved on Windows parses the same).
+    return text.replace("\r\n", "\n").replace("\r", "\n")

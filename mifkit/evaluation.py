@@ -80,6 +80,13 @@ INT_KEYS = frozenset([*_CLEAR_COUNT, *_ID_COUNT, *_COUNT_COUNT])
 TABLE_COLUMNS = ("HOTA", "DetA", "AssA", "MOTA", "MOTP", "IDF1", "IDP", "IDR", "Recall", "Precision",
                  "IDSW", "FP", "FN", "Frag", "MT", "ML")
 
+# TrackEval maps track ids through an array indexed by id (max id + 1 entries), so a huge id is an
+# IndexError or gigabytes there; mifkit's own ids count up from 1.
+MAX_TRACK_ID = 10_000_000
+# As for det.txt (mifkit.io.mot.MAX_COORDINATE): beyond this a box is a broken file, and IoU
+# arithmetic on it overflows.
+MAX_RESULT_COORDINATE = 1e6
+
 _RESULT_COLUMNS = ("frame", "id", "x", "y", "w", "h", "conf", "class", "visibility", "z")
 
 
@@ -89,6 +96,19 @@ class _Sequence:
     folder: Path        # absolute path of the sequence folder (seqinfo.ini, gt/gt.txt)
     length: int         # seqLength from seqinfo.ini
     benchmark: str      # MOT15 / MOT16 / MOT17 / MOT20
+    info_name: str | None = None  # `name=` of seqinfo.ini, the stem `mifkit run` writes
+
+
+def _result_file(results_dir: Path, seq: _Sequence) -> Path | None:
+    """The result file of `seq`: `<name>.txt` by seqinfo's `name=` (what `mifkit run` writes), else
+    `<folder>.txt` (MOTChallenge's own convention, where the two agree); None when neither exists."""
+    for stem in dict.fromkeys(s for s in (seq.info_name, seq.name) if s):
+        if "/" in stem or "\\" in stem or "\x00" in stem or stem.startswith("."):
+            continue  # never look outside the results folder
+        path = results_dir / f"{stem}.txt"
+        if path.is_file():
+            return path
+    return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -129,7 +149,7 @@ def evaluate_raw(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None
 
     seqs = _select(_find_sequences(gt_dir), sequences, gt_dir)
 
-    missing = [s.name + ".txt" for s in seqs if not (results_dir / f"{s.name}.txt").is_file()]
+    missing = [s.name + ".txt" for s in seqs if _result_file(results_dir, s) is None]
     if missing:
         raise MifkitError(f"missing result file(s) for {len(missing)} of {len(seqs)} sequence(s): "
                           + ", ".join(missing), file=results_dir)
@@ -144,7 +164,7 @@ def evaluate_raw(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None
             data = work / benchmark / "trackers" / TRACKER_NAME / "data"
             data.mkdir(parents=True)
             for seq in group:
-                src = results_dir / f"{seq.name}.txt"
+                src = _result_file(results_dir, seq)
                 (data / f"{seq.name}.txt").write_text(_normalised_results(src, seq), encoding="utf-8")
         raw: dict[str, dict] = {}
         for benchmark, group in sorted(per_benchmark.items()):
@@ -215,7 +235,8 @@ def _find_sequences(gt_dir: Path) -> list[_Sequence]:
         if not gt_file.is_file():
             continue  # e.g. a test sequence: no ground truth to score against
         info_name, length = _read_seqinfo(folder / "seqinfo.ini")
-        found.append(_Sequence(folder.name, folder, length, _benchmark_for(folder.name, info_name, gt_file)))
+        found.append(_Sequence(folder.name, folder, length, _benchmark_for(folder.name, info_name, gt_file),
+                               info_name))
     if not found:
         what = "is a sequence folder without gt/gt.txt" if candidates == [gt_dir] else (
             f"has {len(candidates)} sequence folder(s) but none with gt/gt.txt" if candidates else
@@ -342,8 +363,12 @@ def _normalised_results(path: Path, seq: _Sequence) -> str:
         if frame_f != int(frame_f) or not 1 <= frame_f <= seq.length:
             raise MifkitError(f"frame must be an integer from 1 to {seq.length} (seqLength of "
                               f"{seq.name}), got {fields[0]}", file=path, line=lineno)
-        if id_f != int(id_f) or id_f < 0:
-            raise MifkitError(f"track id must be a non-negative integer, got {fields[1]}",
+        if id_f != int(id_f) or not 0 <= id_f <= MAX_TRACK_ID:
+            raise MifkitError(f"track id must be a non-negative integer of at most {MAX_TRACK_ID} "
+                              f"(MAX_TRACK_ID), got {fields[1]}",
+                              file=path, line=lineno)
+        if max(abs(x), abs(y), w, h) > MAX_RESULT_COORDINATE:
+            raise MifkitError(f"box coordinate beyond {MAX_RESULT_COORDINATE:g} pixels (MAX_RESULT_COORDINATE)",
                               file=path, line=lineno)
         if w < 0 or h < 0:
             raise MifkitError(f"box width and height must not be negative, got w={fields[4]} h={fields[5]}",

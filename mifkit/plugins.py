@@ -134,6 +134,7 @@ def build_registry(extra_plugins: Iterable[types.ModuleType | object] = (), *,
     pm.add_hookspecs(Specs)
     providers: dict[str, Provider] = {}
     allow = _allow_list()
+    matched = 0  # entry points the allow-list let through
     if use_entry_points:
         for ep in _entry_points():
             dist = ep.dist.name if ep.dist is not None else "?"
@@ -143,13 +144,15 @@ def build_registry(extra_plugins: Iterable[types.ModuleType | object] = (), *,
             provider = Provider(ep.name, dist, version)
             try:
                 module = ep.load()
-            except Exception as err:  # any import failure of third-party code is a user-facing error
+            except (Exception, SystemExit) as err:  # any import failure of third-party code is a user-facing
+                # error; a plugin calling sys.exit() must not end mifkit without a word
                 raise MifkitError(
                     f"plugin '{ep.name}' ({ep.value}, distribution {dist} {version}) failed to import: "
                     f"{type(err).__name__}: {err}; fix or uninstall it, or leave it out with {ALLOW_ENV}",
                     key=f"entry point {ENTRY_POINT_GROUP}:{ep.name}") from None
             pm.register(module, name=ep.name)
             providers[ep.name] = provider
+            matched += 1
     for plugin in extra_plugins:
         name = getattr(plugin, "__name__", type(plugin).__name__)
         pm.register(plugin, name=name)
@@ -159,8 +162,18 @@ def build_registry(extra_plugins: Iterable[types.ModuleType | object] = (), *,
         provider = providers[impl.plugin_name]
         try:
             classes = impl.function()
-        except Exception as err:
+        except (Exception, SystemExit) as err:
             raise MifkitError(f"plugin {provider}: register_stages() failed: {type(err).__name__}: {err}") from None
-        for cls in classes or ():
+        if classes is None:
+            classes = []
+        if not isinstance(classes, (list, tuple)):
+            raise MifkitError(f"plugin {provider}: register_stages() returned {type(classes).__name__}; "
+                              f"expected a list of Stage classes")
+        for cls in classes:
             registry.add(cls, provider)
+    if allow is not None and use_entry_points and not matched:
+        available = ", ".join(f"{ep.name} ({ep.dist.name if ep.dist is not None else '?'})"
+                              for ep in _entry_points()) or "(none installed)"
+        raise MifkitError(f"{ALLOW_ENV}={os.environ.get(ALLOW_ENV)!r} matches no installed plugin; "
+                          f"entry points of group '{ENTRY_POINT_GROUP}': {available}", key=ALLOW_ENV)
     return registry

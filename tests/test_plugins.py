@@ -207,8 +207,9 @@ def test_allow_list_skips_a_broken_plugin_without_importing_it(monkeypatch):
     assert registry.get("blocking", "wide").provider.plugin == "good"
     monkeypatch.setenv("MIFKIT_PLUGINS", " other , good ")  # comma-separated, whitespace tolerated
     assert registry.names("blocking") == build_registry().names("blocking")
-    monkeypatch.setenv("MIFKIT_PLUGINS", "other")
-    assert build_registry().entries() == []
+    monkeypatch.setenv("MIFKIT_PLUGINS", "other")  # matches nothing: an error naming the allow-list
+    with pytest.raises(MifkitError, match="MIFKIT_PLUGINS='other' matches no installed plugin.*good"):
+        build_registry()
 
 
 def test_entry_point_plugin_is_listed_by_cli_stages(monkeypatch, cli):

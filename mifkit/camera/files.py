@@ -30,6 +30,7 @@ import numpy as np
 
 from mifkit.errors import MifkitError, read_text_file
 from mifkit.io.atomic import atomic_write_text
+from mifkit.io.paths import check_name
 
 _DETECTOR_SUFFIX = re.compile(r"-(DPM|FRCNN|SDP)$")
 _N_COLUMNS = 7  # idx + six matrix entries
@@ -37,9 +38,7 @@ _N_COLUMNS = 7  # idx + six matrix entries
 
 def camera_motion_filename(sequence_name: str) -> str:
     """``MOT17-05-FRCNN`` -> ``GMC-MOT17-05.txt``: the camera moves the same whatever the detector."""
-    name = str(sequence_name).strip()
-    if not name or "/" in name or "\\" in name:
-        raise MifkitError(f"invalid sequence name {sequence_name!r} (expected a bare name like MOT17-05-FRCNN)")
+    name = check_name(str(sequence_name).strip(), key="name")  # the one rule for names that become files
     return f"GMC-{_DETECTOR_SUFFIX.sub('', name)}.txt"
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from mifkit.errors import MifkitError, read_text_file
 from mifkit.io.atomic import atomic_write_text
+from mifkit.io.paths import check_name, name_problem
 from mifkit.stages import SequenceInfo
 
 DETECTOR_SUFFIX = re.compile(r"-(DPM|FRCNN|SDP)(?:-|$)")
@@ -33,46 +34,117 @@ def find_sequences(path: str | Path) -> list[Path]:
     return seqs
 
 
+# Bounds on what a small metadata file may ask for: the runner allocates per frame, and a stage per
+# pixel, so a typo or a hostile seqinfo.ini must not turn 100 bytes into gigabytes.
+MAX_SEQ_LENGTH = 1_000_000  # frames: over 9 hours at 30 frames/s
+MAX_IMAGE_SIDE = 16_384  # pixels, imWidth and imHeight
+MAX_FRAME_RATE = 1_000.0
+MAX_SEQINFO_BYTES = 64 * 1024
+# Bounds on det.txt values: a box or score beyond these is a broken file, and would overflow the
+# float arithmetic of the motion models (1e308 squared is inf) or print as `inf` in the results.
+MAX_COORDINATE = 1e6  # pixels, |x|, |y|, w, h
+MAX_ABS_SCORE = 1e6
+
+_IMAGE_EXT = re.compile(r"\.[A-Za-z0-9]{1,10}")
+
+
 def read_seqinfo(seq_dir: Path) -> SequenceInfo:
+    """seqinfo.ini checked against the bounds above; a bad key is a MifkitError naming file and key."""
     ini = seq_dir / "seqinfo.ini"
     if not ini.is_file():
         raise MifkitError("missing seqinfo.ini (expected [Sequence] with name, frameRate, seqLength, imWidth, "
                           "imHeight)", file=ini)
+    text = read_text_file(ini, "seqinfo.ini", encoding="utf-8-sig", max_bytes=MAX_SEQINFO_BYTES)
     parser = configparser.ConfigParser(interpolation=None)
     try:
-        parser.read(ini, encoding="utf-8")
+        parser.read_string(text, source=str(ini))
     except configparser.Error as err:
-        raise MifkitError(f"not a valid ini file: {err.__class__.__name__}", file=ini) from None
+        line = getattr(err, "lineno", None)
+        raise MifkitError(f"not a valid ini file: {err.__class__.__name__}", file=ini, line=line) from None
     if "Sequence" not in parser:
         raise MifkitError("missing [Sequence] section", file=ini)
     sec = parser["Sequence"]
 
-    def number(key: str, kind: type) -> float | int:
+    def number(key: str, kind: type, upper: float) -> float | int:
         if key not in sec:
             raise MifkitError("missing key", file=ini, key=key)
+        raw = sec[key]
         try:
-            value = kind(float(sec[key])) if kind is int else float(sec[key])
+            value = float(raw)
         except ValueError:
-            raise MifkitError(f"expected a number, got {sec[key]!r}", file=ini, key=key) from None
+            raise MifkitError(f"expected a number, got {raw!r}", file=ini, key=key) from None
         if not math.isfinite(value) or value <= 0:
-            raise MifkitError(f"expected a positive number, got {sec[key]!r}", file=ini, key=key)
-        return value
+            raise MifkitError(f"expected a positive number, got {raw!r}", file=ini, key=key)
+        if kind is int and not value.is_integer():
+            raise MifkitError(f"expected a whole number, got {raw!r}", file=ini, key=key)
+        if value > upper:
+            raise MifkitError(f"{raw.strip()} is larger than the limit {upper:g}", file=ini, key=key)
+        return int(value) if kind is int else value
 
-    name = sec.get("name", seq_dir.name)
-    im_dir = seq_dir / sec.get("imDir", "img1")
+    name = check_name(sec.get("name", seq_dir.name), file=ini, key="name")
+    im_dir_name = sec.get("imDir", "img1")
+    problem = name_problem(im_dir_name)
+    if problem is not None:
+        raise MifkitError(f"expected a sub-folder name like img1, got {im_dir_name[:80]!r}: {problem}",
+                          file=ini, key="imDir")
     im_ext = sec.get("imExt", ".jpg")
+    if not _IMAGE_EXT.fullmatch(im_ext):
+        raise MifkitError(f"expected a file extension like .jpg, got {im_ext[:80]!r}", file=ini, key="imExt")
+    im_dir = seq_dir / im_dir_name
     has_images = im_dir.is_dir() and any(im_dir.glob(f"*{im_ext}"))
     m = DETECTOR_SUFFIX.search(name)
     return SequenceInfo(
         name=name,
-        frame_rate=float(number("frameRate", float)),
-        length=int(number("seqLength", int)),
-        width=int(number("imWidth", int)),
-        height=int(number("imHeight", int)),
+        frame_rate=float(number("frameRate", float, MAX_FRAME_RATE)),
+        length=int(number("seqLength", int, MAX_SEQ_LENGTH)),
+        width=int(number("imWidth", int, MAX_IMAGE_SIDE)),
+        height=int(number("imHeight", int, MAX_IMAGE_SIDE)),
         image_dir=im_dir if has_images else None,
         image_ext=im_ext,
         detector=m.group(1) if m else None,
     )
+
+
+def check_sequence_names(seq_dirs: list[Path]) -> list[SequenceInfo]:
+    """Every sequence's seqinfo.ini, read and checked before any work: two folders with the same
+    `name=` would write one result file twice, so that is an error naming both folders."""
+    infos = [read_seqinfo(Path(d)) for d in seq_dirs]
+    first: dict[str, Path] = {}
+    for seq_dir, info in zip(seq_dirs, infos):
+        other = first.setdefault(info.name, Path(seq_dir))
+        if other != Path(seq_dir):
+            raise MifkitError(f"sequence name {info.name!r} is used by two folders, {other} and {seq_dir}; "
+                              f"each writes {info.name}.txt, so one result would overwrite the other",
+                              file=Path(seq_dir) / "seqinfo.ini", key="name")
+    return infos
+
+
+def first_image_path(seq: SequenceInfo) -> Path | None:
+    """The image of frame 1 (the runner's name for it), or the first image file in sorted order."""
+    if seq.image_dir is None:
+        return None
+    frame_one = seq.image_dir / f"{1:06d}{seq.image_ext}"
+    if frame_one.is_file():
+        return frame_one
+    return next(iter(sorted(seq.image_dir.glob(f"*{seq.image_ext}"))), None)
+
+
+def check_image_size(seq: SequenceInfo) -> None:
+    """The first image must have seqinfo's imWidth x imHeight: stages scale and clip by those, so a
+    mismatch silently changes (or empties) every result. Reads the image header only."""
+    path = first_image_path(seq)
+    if path is None:
+        return
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as image:
+            width, height = image.size
+    except (OSError, UnidentifiedImageError, ValueError) as err:
+        raise MifkitError(f"cannot read image: {type(err).__name__}", file=path) from None
+    if (width, height) != (seq.width, seq.height):
+        raise MifkitError(f"image is {width}x{height}, but seqinfo.ini says imWidth={seq.width} "
+                          f"imHeight={seq.height}", file=path)
 
 
 @dataclass
@@ -92,7 +164,7 @@ class DetectionTable:
 
 def _parse_rows(path: Path, min_cols: int, what: str) -> np.ndarray:
     """Parse a comma-separated numeric file strictly; errors name the file and line."""
-    text = read_text_file(path, what)
+    text = read_text_file(path, what, encoding="utf-8-sig")  # a BOM is accepted, as eval does
     fast = _parse_fast(text, min_cols)
     if fast is not None:
         return fast
@@ -165,8 +237,12 @@ def read_detections(path: str | Path, seq: SequenceInfo | None = None) -> Detect
     for check, message in (
         (frames != np.round(frames), "frame number is not an integer"),
         (frames < 1, "frame numbers start at 1"),
+        (frames > MAX_SEQ_LENGTH, f"frame number beyond {MAX_SEQ_LENGTH} (MAX_SEQ_LENGTH)"),
         (rows[:, 4] < 0, "negative box width"),
         (rows[:, 5] < 0, "negative box height"),
+        (np.abs(rows[:, 2:6]).max(axis=1) > MAX_COORDINATE,
+         f"box coordinate beyond {MAX_COORDINATE:g} pixels (MAX_COORDINATE)"),
+        (np.abs(rows[:, 6]) > MAX_ABS_SCORE, f"score beyond +-{MAX_ABS_SCORE:g} (MAX_ABS_SCORE)"),
     ):
         if check.any():
             raise MifkitError(message, file=path, line=_line_of(path, int(np.argmax(check))))
@@ -183,7 +259,7 @@ def read_detections(path: str | Path, seq: SequenceInfo | None = None) -> Detect
 def _line_of(path: Path, data_row: int) -> int:
     """1-based line number of the data_row-th non-empty line."""
     count = -1
-    with open(path, encoding="utf-8") as handle:
+    with open(path, encoding="utf-8-sig") as handle:
         for lineno, line in enumerate(handle, start=1):
             if line.strip():
                 count += 1

@@ -45,9 +45,14 @@ class NoAppearance(AppearanceStage):
     active = False
 
 
+# The history is a (tracks, history, feature dim) buffer: 256 slots of 512 float32 features are
+# 512 KB per track, so a typo like history=1000000 is refused instead of allocating gigabytes.
+MAX_HISTORY = 256
+
+
 @dataclass(frozen=True)
 class HistoryParams:
-    history: int = param(26, "features kept per track (ring buffer; the paper keeps 26)", ge=1)
+    history: int = param(26, "features kept per track (ring buffer; the paper keeps 26)", ge=1, le=MAX_HISTORY)
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,17 @@ from mifkit.plugins import hookimpl
 from mifkit.stages import Detections, Frame, LifecycleStage, TrackView
 
 
+# Lost tracks are kept and compared every frame for max_age frames, so the per-frame cost grows
+# with it; 1000 frames (33 s at 30 frames/s) is far beyond any reconnection gap that helps.
+MAX_AGE = 1000
+
+
 @dataclass(frozen=True)
 class LifecycleParams:
     min_hits: int = param(3, "consecutive matches from birth that confirm a track; a track missed "
                              "before that is dropped with its rows", ge=1)
-    max_age: int = param(30, "frames a lost track is kept for reconnection (the paper's time gap)", ge=0)
+    max_age: int = param(30, "frames a lost track is kept for reconnection (the paper's time gap)", ge=0,
+                          le=MAX_AGE)
     min_birth_score: float | None = param(None, "unmatched detections below this score start no track "
                                                 "(null: every unmatched detection does)")
     min_birth_score_per_detector: dict[str, float] = param(
@@ -24,7 +30,7 @@ class LifecycleParams:
     min_length: int = param(5, "post-processing: trajectories with fewer rows are removed (paper: 5)", ge=1)
     interpolate_max_gap: int = param(0, "post-processing: fill gaps of at most this many missing frames inside a "
                                         "trajectory by linear interpolation of the boxes (0: off; not in the "
-                                        "paper, which only removes short trajectories)", ge=0)
+                                        "paper, which only removes short trajectories)", ge=0, le=MAX_AGE)
     output_box: Literal["state", "detection"] = param(
         "state", "box written for a matched track: the motion estimate after update, or the detection")
 
