@@ -45,6 +45,6 @@ def resolve_pipeline_path(name_or_path: str | Path) -> Path:
     stem = path.stem if path.suffix in SUFFIXES else path.name
     close = difflib.get_close_matches(stem, list(shipped), n=1)
     hint = f"; did you mean '{close[0]}'?" if close else ""
-    names = ", ".join(shipped) or "(none: the installed mifkit has no pipelines folder)"
+    names = ", ".join(shipped) or f"none found in {SHIPPED_DIR}"
     raise MifkitError(f"pipeline file not found, and not a shipped pipeline name (shipped: {names}){hint}",
                       file=text)

@@ -8,18 +8,15 @@ in subprocesses, exactly as a user who ran `pip install mifkit-example-plugin` w
 from __future__ import annotations
 
 import importlib.metadata as md
-import os
 import shutil
-import subprocess
-import sysconfig
 import types
-import venv
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import MINI_SEQ, ROOT
+from install_helpers import make_venv, run_in
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError
 from mifkit.plugins import build_registry
@@ -200,37 +197,6 @@ def test_example_pipeline_extends_the_repo_kalman_pipeline(example, monkeypatch)
 # --------------------------------------------------------------------------- real installation
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k != "MIFKIT_PLUGINS"}
-    env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
-    env.update(extra)
-    return env
-
-
-def _run(cmd, cwd, **extra_env) -> subprocess.CompletedProcess:
-    return subprocess.run([str(c) for c in cmd], cwd=cwd, env=_env(**extra_env), capture_output=True,
-                          text=True, timeout=180)
-
-
-def _make_venv(path: Path) -> tuple[Path, Path]:
-    """A fresh venv whose site also sees this interpreter's site-packages (mifkit, pip, setuptools).
-
-    `--system-site-packages` is not enough when the tests already run inside a venv: it exposes the
-    *base* interpreter's site-packages, not this venv's. Instead a .pth line calls site.addsitedir on
-    this interpreter's site-packages, behind the new venv's own (processing its .pth files, so an
-    editable mifkit install keeps working). pip then installs into, and uninstalls from, the new
-    venv only: the developer's environment is never modified.
-    """
-    venv.EnvBuilder(with_pip=False).create(path)
-    python = path / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
-    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                             capture_output=True, text=True, check=True).stdout.strip()
-    parents = dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "platlib"))
-    (Path(purelib) / "_mifkit_parent_site.pth").write_text(
-        "".join(f"import site; site.addsitedir({p!r})\n" for p in parents))
-    return python, Path(purelib)
-
-
 def _build_artefacts() -> set[Path]:
     return {p for pattern in ("build", "*.egg-info", "dist") for p in EXAMPLE.glob(pattern)}
 
@@ -245,17 +211,17 @@ def test_install_list_run_allow_list_and_uninstall(tmp_path):
         pytest.fail(f"mifkit-example-plugin is already installed at {found.locate_file('')}; uninstall it")
     except md.PackageNotFoundError:
         pass
-    python, site = _make_venv(tmp_path / "venv")
+    python, site = make_venv(tmp_path / "venv")
     work = tmp_path / "work"
     work.mkdir()
     mifkit = [python, "-m", "mifkit.cli"]
 
-    inst = _run([python, "-m", "pip", "install", "--no-build-isolation", "--no-deps", "--no-index", "-q", src],
-                work)
+    inst = run_in([python, "-m", "pip", "install", "--no-build-isolation", "--no-deps", "--no-index", "-q", src],
+                  work)
     assert inst.returncode == 0, inst.stdout + inst.stderr
 
     # 1. listed, with its distribution and version, and its declared parameters
-    listed = _run(mifkit + ["stages"], work)
+    listed = run_in(mifkit + ["stages"], work)
     assert listed.returncode == 0, listed.stderr
     lines = listed.stdout.splitlines()
     radius = next(i for i, line in enumerate(lines) if line.startswith("blocking/radius "))
@@ -265,11 +231,11 @@ def test_install_list_run_allow_list_and_uninstall(tmp_path):
     assert any(line.startswith("motion/kalman  [builtin_motion (mifkit ") for line in lines)
 
     # 2. the plugin pipeline resolves to the plugin's stage and runs on a real sequence
-    shown = _run(mifkit + ["show", PIPELINE], work)
+    shown = run_in(mifkit + ["show", PIPELINE], work)
     assert shown.returncode == 0, shown.stderr
     assert f"# blocking: radius from {PROVIDER}" in shown.stdout
     out = tmp_path / "out"
-    ran = _run(mifkit + ["run", PIPELINE, "--data", MINI_SEQ, "--out", out, "--quiet"], work)
+    ran = run_in(mifkit + ["run", PIPELINE, "--data", MINI_SEQ, "--out", out, "--quiet"], work)
     assert ran.returncode == 0, ran.stderr
     assert "kalman_radius: 1 sequence(s)" in ran.stdout and "blocking" in ran.stdout
     rows = np.loadtxt(out / "MOT17-09-FRCNN-mini.txt", delimiter=",", ndmin=2)
@@ -278,20 +244,20 @@ def test_install_list_run_allow_list_and_uninstall(tmp_path):
     assert (rows[:, 4] > 0).all() and (rows[:, 5] > 0).all() and (rows[:, 7:] == -1).all()
     assert len(np.unique(rows[:, :2], axis=0)) == len(rows)  # one row per (frame, id)
     # the blocking stage really takes part: a tiny radius forbids most matches and changes the result
-    tight = _run(mifkit + ["run", PIPELINE, "--data", MINI_SEQ, "--out", tmp_path / "tight", "--quiet",
-                           "--set", "blocking.params.k=0.02"], work)
+    tight = run_in(mifkit + ["run", PIPELINE, "--data", MINI_SEQ, "--out", tmp_path / "tight", "--quiet",
+                             "--set", "blocking.params.k=0.02"], work)
     assert tight.returncode == 0, tight.stderr
     tight_rows = np.loadtxt(tmp_path / "tight" / "MOT17-09-FRCNN-mini.txt", delimiter=",", ndmin=2)
     assert len(tight_rows) < len(rows)
 
     # 3. the allow-list with only the built-in distribution hides the plugin ...
-    allowed = _run(mifkit + ["stages"], work, MIFKIT_PLUGINS="mifkit")
+    allowed = run_in(mifkit + ["stages"], work, MIFKIT_PLUGINS="mifkit")
     assert allowed.returncode == 0, allowed.stderr
     assert "radius" not in allowed.stdout and "greedy" not in allowed.stdout
     assert "mifkit-example-plugin" not in allowed.stdout and "motion/kalman" in allowed.stdout
     # ... so its pipeline is rejected: exit 2, one line naming the unknown stage and where it was asked for
-    refused = _run(mifkit + ["run", PIPELINE, "--data", MINI_SEQ, "--out", tmp_path / "refused", "--quiet"],
-                   work, MIFKIT_PLUGINS="mifkit")
+    refused = run_in(mifkit + ["run", PIPELINE, "--data", MINI_SEQ, "--out", tmp_path / "refused", "--quiet"],
+                     work, MIFKIT_PLUGINS="mifkit")
     assert refused.returncode == 2, refused.stdout + refused.stderr
     err_lines = refused.stderr.strip().splitlines()
     assert len(err_lines) == 1, refused.stderr
@@ -300,10 +266,10 @@ def test_install_list_run_allow_list_and_uninstall(tmp_path):
     assert not (tmp_path / "refused").exists() or not any((tmp_path / "refused").iterdir())
 
     # 4. uninstall leaves nothing behind
-    un = _run([python, "-m", "pip", "uninstall", "-y", "-q", "mifkit-example-plugin"], work)
+    un = run_in([python, "-m", "pip", "uninstall", "-y", "-q", "mifkit-example-plugin"], work)
     assert un.returncode == 0, un.stdout + un.stderr
-    after = _run([python, "-c", "import importlib.metadata as m; "
-                                "print(sorted(ep.name for ep in m.entry_points(group='mifkit')))"], work)
+    after = run_in([python, "-c", "import importlib.metadata as m; "
+                                  "print(sorted(ep.name for ep in m.entry_points(group='mifkit')))"], work)
     assert after.returncode == 0, after.stderr
     assert "'builtin_motion'" in after.stdout and "'example'" not in after.stdout
     assert not list(site.glob("mifkit_example_plugin*")), sorted(p.name for p in site.iterdir())
