@@ -75,14 +75,18 @@ def stages_markdown(entries) -> str:
     return "\n".join(out)
 
 
+def show_text(pipeline, source, overrides) -> str:
+    """What `mifkit show` prints (also recorded with each run for `mifkit report`)."""
+    lines = [f"# resolved from {source}" + (f" with --set {' '.join(overrides)}" if overrides else "")]
+    lines += [f"# {kind}: {spec.name} from {spec.provider}" for kind, spec in pipeline.stages.items()]
+    return "\n".join(lines) + "\n" + pipeline.to_yaml()
+
+
 def cmd_show(args) -> int:
     from mifkit.config import resolve_pipeline
 
     pipeline = resolve_pipeline(args.pipeline, _registry(), args.set)
-    print(f"# resolved from {args.pipeline}" + (f" with --set {' '.join(args.set)}" if args.set else ""))
-    for kind, spec in pipeline.stages.items():
-        print(f"# {kind}: {spec.name} from {spec.provider}")
-    sys.stdout.write(pipeline.to_yaml())
+    sys.stdout.write(show_text(pipeline, args.pipeline, args.set))
     return 0
 
 
@@ -99,6 +103,9 @@ def cmd_run(args) -> int:
     options = RunOptions(camera_motion_dir=Path(args.camera_motion) if args.camera_motion else None,
                          progress=not args.quiet)
     results = run(pipeline, registry, Path(args.data), Path(args.out), options, jobs=args.jobs, overrides=args.set)
+    from mifkit.report import write_run_record
+
+    write_run_record(Path(args.out), show_text(pipeline, args.pipeline, args.set), results)
     print(f"{pipeline.name}: {len(results)} sequence(s) -> {args.out}")
     print(timing_table(results))
     stats: dict[str, float] = {}
@@ -107,6 +114,11 @@ def cmd_run(args) -> int:
             stats[k] = stats.get(k, 0) + v
     for k in sorted(stats):
         print(f"{k}: {stats[k]}")
+    if args.render:
+        from mifkit.render import render_run
+
+        for path in render_run(Path(args.out), Path(args.data), Path(args.render), progress=not args.quiet):
+            print(f"rendered {path}")
     return 0
 
 
@@ -139,6 +151,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
                    help="override a pipeline key, e.g. motion.params.alpha=1.3 (repeatable)")
     p.add_argument("--jobs", type=positive_int, default=1, help="sequences tracked in parallel")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--render", metavar="DIR", help="after the run, draw each result on its frames: DIR/<sequence>.mp4")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("eval", help="score result files with TrackEval (HOTA, CLEAR, Identity)")
@@ -170,6 +183,10 @@ def _optional_commands(sub, argv: list[str]) -> None:
     from mifkit import ablate
 
     ablate.register(sub)
+    from mifkit import render, report
+
+    render.register(sub)
+    report.register(sub)
     if "reid" in argv:
         from mifkit.reid import cli as reid_cli
 
