@@ -8,6 +8,9 @@
 #    the `cv2` module. It is installed with --no-deps; the libraries it really imports (numpy, scipy,
 #    matplotlib, pycocotools) come with mifkit itself. The script ends by checking that `import cv2`
 #    works and that opencv-python is absent.
+#  - supervision (the optional sv.Detections adapter, `mifkit[supervision]`) required opencv-python up
+#    to 0.29; from 0.30 it does not (video goes through av), so `supervision>=0.30` is installed with
+#    its own dependencies, and the opencv-python check below still guards the cv2 module.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -19,12 +22,13 @@ pip=(.venv/bin/python -m pip --disable-pip-version-check -q)
 "${pip[@]}" install "torch==2.13.0"
 "${pip[@]}" install --no-build-isolation -e ".[test]"
 "${pip[@]}" install --no-deps "trackeval==1.3.0"
+"${pip[@]}" install "supervision>=0.30"
 if .venv/bin/python -m pip show opencv-python >/dev/null 2>&1; then
   "${pip[@]}" uninstall -y opencv-python
   "${pip[@]}" install --force-reinstall --no-deps opencv-python-headless
 fi
 .venv/bin/python - <<'PY'
 import cv2, trackeval, torch, lap, filterpy, pluggy, yaml  # noqa: F401
-import mifkit_plugins  # noqa: F401
+import mifkit_plugins, supervision  # noqa: F401
 print(f"mifkit environment ready: cv2 {cv2.__version__} (headless), torch {torch.__version__}")
 PY
