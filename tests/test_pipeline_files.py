@@ -46,6 +46,18 @@ def test_unknown_names_list_the_shipped_ones_with_a_did_you_mean(tmp_path, monke
     assert "shipped: ecc, ego, kalman," in text
 
 
+@pytest.mark.parametrize("arg, expected", [
+    ("", "pipeline: expected a pipeline YAML path or a shipped pipeline name, got an empty string"),
+    ("a" * 5000 + ".yaml", "'" + "a" * 120 + "'...: pipeline file not found"),  # too long for the OS
+    ("mi\x00ft", "'mi\\x00ft': pipeline file not found"),
+])
+def test_hostile_pipeline_arguments_fail_on_one_bounded_line(tmp_path, monkeypatch, arg, expected):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(MifkitError) as err:
+        resolve_pipeline_path(arg)
+    assert str(err.value).startswith(expected) and len(str(err.value)) < 400 and "\n" not in str(err.value)
+
+
 def test_resolve_pipeline_by_name_equals_by_path(tmp_path, monkeypatch):
     registry = build_registry()
     monkeypatch.chdir(tmp_path)  # outside the repository: no `pipelines/` folder here
