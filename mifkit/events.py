@@ -63,10 +63,10 @@ def clear_events(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None
     gt_dir = Path(gt_dir).absolute()
     seqs = ev._select(ev._find_sequences(gt_dir), sequences, gt_dir)
     files = {s.name: Path(result_files[s.name]) if result_files and s.name in result_files
-             else Path(results_dir) / f"{s.name}.txt" for s in seqs}
-    missing = [str(p) for p in files.values() if not p.is_file()]
+             else ev._result_file(Path(results_dir), s) for s in seqs}
+    missing = [name for name, p in files.items() if p is None or not p.is_file()]
     if missing:
-        raise MifkitError("result file not found (expected <sequence>.txt)", file=missing[0])
+        raise MifkitError(f"result file not found (expected {missing[0]}.txt)", file=results_dir)
     trackeval = ev._trackeval()
     out: dict[str, SequenceEvents] = {}
     with tempfile.TemporaryDirectory(prefix="mifkit-events-") as tmp:

@@ -143,7 +143,7 @@ class _Panel:
             for tid, colour in zip(ids.tolist(), id_colours(ids).tolist()):
                 points = [c for f, c in self.trails[tid] if f > frame - self.trail_len]
                 if len(points) > 1:
-                    cv2.polylines(image, [np.asarray(points, np.int32)], False, colour, 2, cv2.LINE_AA)
+                    cv2.polylines(image, [np.asarray(points, np.int32)], False, colour, 2, cv2.LINE_8)
         ids = rows[:, 1].astype(np.int64)
         boxes = np.round(rows[:, 2:6]).astype(np.int32)
         for tid, (x1, y1, x2, y2), colour in zip(ids.tolist(), boxes.tolist(), id_colours(ids).tolist()):

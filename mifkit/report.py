@@ -87,16 +87,16 @@ def _read_record(folder: Path) -> dict | None:
 
 def load_run(folder: str | Path, gt: Path, *, name: str | None = None, frames_dir: Path | None = None) -> RunData:
     """Evaluate one run folder on the gt sequences it has results for; collect its switch crops."""
-    from mifkit.evaluation import COMBINED, _find_sequences, _flatten, evaluate_raw
+    from mifkit.evaluation import COMBINED, _find_sequences, _flatten, _result_file, evaluate_raw
 
     folder = Path(folder)
     if not folder.is_dir():
         raise MifkitError("run folder not found (expected a folder of <sequence>.txt result files)", file=folder)
-    available = {s.name for s in _find_sequences(gt)}
-    sequences = sorted(p.stem for p in folder.glob("*.txt") if p.stem in available)
+    available = _find_sequences(gt)
+    sequences = sorted(s.name for s in available if _result_file(folder, s) is not None)
     if not sequences:
         raise MifkitError(f"no result file for any ground-truth sequence of {gt} (expected e.g. "
-                          f"{sorted(available)[0]}.txt)", file=folder)
+                          f"{available[0].name}.txt)", file=folder)
     raw = evaluate_raw(folder, gt, sequences=sequences)
     metrics = {seq: _flatten(res) for seq, res in raw.items()}
     curves = {k: 100.0 * np.asarray(raw[COMBINED]["HOTA"][k], dtype=np.float64) for k in ("HOTA", "DetA", "AssA")}
