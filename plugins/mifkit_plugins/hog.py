@@ -1,0 +1,217 @@
+"""`hog` detector: Dalal-Triggs HOG features with OpenCV's default people SVM, in numpy.
+
+OpenCV 5 moved `cv2.HOGDescriptor` out of its main package (it is in opencv-contrib now), so this
+stage computes the descriptor itself with OpenCV's default layout (64x128 window, 16x16 blocks on
+an 8-pixel grid, 2x2 cells of 8x8, 9 unsigned orientation bins, square-root gamma, Gaussian block
+weighting, L2-Hys) and scores windows with the people SVM shipped in `mifkit/weights/`
+(coefficients from OpenCV, licence beside them). It needs no download, so `mifkit track video.mp4`
+runs out of the box. It is a weak detector (2005): expect misses and false alarms; plug in a real
+one (`onnx`, or your own stage) for anything that matters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from mifkit.errors import MifkitError
+from mifkit.params import param
+from mifkit.stages import DetectorStage, Detections, Frame, SequenceInfo
+
+WIN_W, WIN_H = 64, 128
+CELL = 8  # cell size and block stride
+BLOCKS_X, BLOCKS_Y = WIN_W // CELL - 1, WIN_H // CELL - 1  # 7 x 15 blocks per window
+BINS = 9
+_SQRT_LUT = np.sqrt(np.arange(256, dtype=np.float32))  # gamma correction of 8-bit pixels
+_DIFF_X = np.array([[-1.0, 0.0, 1.0]], dtype=np.float32)
+_DIFF_Y = _DIFF_X.T.copy()
+
+
+@lru_cache(maxsize=1)
+def people_svm() -> tuple[np.ndarray, float]:
+    """(105, 36) weights, one row per block of the window (index bx * 15 + by), and the bias."""
+    from importlib.resources import files
+
+    raw = np.load(str(files("mifkit") / "weights" / "hog_people_svm.npy")).astype(np.float64)
+    return raw[:-1].reshape(BLOCKS_X * BLOCKS_Y, 4 * BINS), float(raw[-1])
+
+
+@lru_cache(maxsize=1)
+def block_weights() -> np.ndarray:
+    """(2, 2, 8, 8, 4): weight of each pixel of each 8x8 quadrant of a block in each of its 4 cells
+    (cell index cx * 2 + cy): the bilinear tent between cell centres times a Gaussian (sigma 4)."""
+    pos = np.arange(2 * CELL, dtype=np.float64)
+    cont = (pos + 0.5) / CELL - 0.5  # continuous cell coordinate of each pixel
+    tent = np.clip(1.0 - np.abs(cont[:, None] - np.arange(2)[None, :]), 0.0, None)  # (16, 2)
+    d = pos - CELL
+    gauss = np.exp(-(d[:, None] ** 2 + d[None, :] ** 2) / (2.0 * 4.0 ** 2))  # (16 rows, 16 cols)
+    # w[y, x, cx, cy] = gauss[y, x] * tent_x[x, cx] * tent_y[y, cy]
+    w = gauss[:, :, None, None] * tent[None, :, :, None] * tent[:, None, None, :]
+    w = w.reshape(2 * CELL, 2 * CELL, 4)
+    return w.reshape(2, CELL, 2, CELL, 4).transpose(0, 2, 1, 3, 4).copy()
+
+
+def pixel_histograms(image: np.ndarray) -> np.ndarray:
+    """(H, W, 9) per-pixel gradient magnitude split between its two nearest orientation bins.
+
+    Gradients with [-1, 0, 1] on the square root of each channel (mirrored borders), the channel
+    with the largest magnitude per pixel, orientation unsigned over 0..180 degrees."""
+    img = cv2.LUT(image, _SQRT_LUT)
+    if img.ndim == 2:
+        img = img[:, :, None]
+    h, w, ch = img.shape
+    dx = cv2.filter2D(img, cv2.CV_32F, _DIFF_X, borderType=cv2.BORDER_REFLECT_101).reshape(h, w, ch)
+    dy = cv2.filter2D(img, cv2.CV_32F, _DIFF_Y, borderType=cv2.BORDER_REFLECT_101).reshape(h, w, ch)
+    mags, angles = cv2.cartToPolar(dx.reshape(h, w * ch), dy.reshape(h, w * ch))
+    mags, angles = mags.reshape(h, w, ch), angles.reshape(h, w, ch)
+    best = np.argmax(mags, axis=2)[:, :, None]  # first channel wins ties
+    mag = np.take_along_axis(mags, best, axis=2)[:, :, 0]
+    angle = np.take_along_axis(angles, best, axis=2)[:, :, 0] * np.float32(BINS / np.pi) - np.float32(0.5)
+    low = np.floor(angle)
+    frac = angle - low
+    low = np.mod(low.astype(np.int64), BINS)
+    high = np.mod(low + 1, BINS)
+    out = np.zeros((h * w, BINS), dtype=np.float32)
+    flat = np.arange(h * w)
+    out[flat, low.ravel()] = (mag * (1.0 - frac)).ravel()
+    out[flat, high.ravel()] += (mag * frac).ravel()
+    return out.reshape(h, w, BINS)
+
+
+def block_descriptors(image: np.ndarray) -> np.ndarray:
+    """(BY, BX, 36) L2-Hys normalised block histograms on the 8-pixel grid of `image`."""
+    hist = pixel_histograms(image)
+    ny, nx = image.shape[0] // CELL, image.shape[1] // CELL
+    # (64 pixels, ny * nx * 9): one column per tile and bin, so each quadrant's cell weights are one GEMM
+    tiles = hist[:ny * CELL, :nx * CELL].reshape(ny, CELL, nx, CELL, BINS).transpose(1, 3, 0, 2, 4)
+    tiles = tiles.reshape(CELL * CELL, ny * nx * BINS)
+    weights = block_weights().reshape(4, CELL * CELL, 4).transpose(0, 2, 1).reshape(16, CELL * CELL)
+    cells = (weights.astype(np.float32) @ tiles).reshape(2, 2, 4, ny, nx, BINS)  # (qy, qx, cell, y, x, bin)
+    by, bx = ny - 1, nx - 1
+    blocks = np.zeros((4, by, bx, BINS), dtype=np.float32)
+    for qy in range(2):
+        for qx in range(2):
+            blocks += cells[qy, qx, :, qy:qy + by, qx:qx + bx]
+    blocks = blocks.transpose(1, 2, 0, 3)
+    blocks = blocks.reshape(by, bx, 4 * BINS)
+    norm = np.sqrt((blocks * blocks).sum(axis=2, keepdims=True)) + 0.1 * 4 * BINS
+    blocks = np.minimum(blocks / norm, 0.2)
+    return blocks / (np.sqrt((blocks * blocks).sum(axis=2, keepdims=True)) + 1e-3)
+
+
+def window_scores(image: np.ndarray) -> np.ndarray:
+    """(WY, WX) SVM score of every 64x128 window at 8-pixel steps (window (i, j) at x = 8j, y = 8i)."""
+    blocks = block_descriptors(image)
+    weights, bias = people_svm()
+    by, bx = blocks.shape[:2]
+    wy, wx = by - BLOCKS_Y + 1, bx - BLOCKS_X + 1
+    if wy < 1 or wx < 1:
+        return np.zeros((0, 0))
+    per_block = blocks.astype(np.float64) @ weights.T  # (BY, BX, 105): each block against each window slot
+    scores = np.full((wy, wx), bias)
+    for sx in range(BLOCKS_X):
+        for sy in range(BLOCKS_Y):
+            scores += per_block[sy:sy + wy, sx:sx + wx, sx * BLOCKS_Y + sy]
+    return scores
+
+
+def group_boxes(boxes: np.ndarray, scores: np.ndarray, min_members: int,
+                eps: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Merge windows that fire on the same person: clusters of similar boxes (every edge within
+    eps x the mean of the two sizes), kept when they have more than `min_members` windows, as the
+    mean box with the best member's score; a kept box inside a better-supported one is dropped."""
+    if len(boxes) == 0:
+        return boxes.reshape(0, 4), scores
+    if min_members == 0:
+        return boxes, scores
+    w = boxes[:, 2] - boxes[:, 0]
+    h = boxes[:, 3] - boxes[:, 1]
+    delta = eps * 0.5 * (np.minimum(w[:, None], w[None, :]) + np.minimum(h[:, None], h[None, :]))
+    close = (np.abs(boxes[:, None, :] - boxes[None, :, :]) <= delta[:, :, None]).all(axis=2)
+    n, labels = connected_components(coo_matrix(close), directed=False)
+    counts = np.bincount(labels, minlength=n)
+    sums = np.zeros((n, 4))
+    np.add.at(sums, labels, boxes)
+    means = sums / counts[:, None]
+    best = np.full(n, -np.inf)
+    np.maximum.at(best, labels, scores)
+    kept = np.flatnonzero(counts > min_members)
+    means, best, counts = means[kept], best[kept], counts[kept]
+    mw, mh = means[:, 2] - means[:, 0], means[:, 3] - means[:, 1]
+    slack = np.stack([-eps * mw, -eps * mh, eps * mw, eps * mh], axis=1)  # outer box j grown by eps
+    outer = means + slack
+    inside = ((means[:, None, 0] >= outer[None, :, 0]) & (means[:, None, 1] >= outer[None, :, 1])
+              & (means[:, None, 2] <= outer[None, :, 2]) & (means[:, None, 3] <= outer[None, :, 3]))
+    stronger = (counts[None, :] > np.maximum(3, counts[:, None])) | (counts[:, None] < 3)
+    np.fill_diagonal(inside, False)
+    drop = (inside & stronger).any(axis=1)
+    order = np.lexsort((means[:, 0], -best))[~drop[np.lexsort((means[:, 0], -best))]]
+    return means[order], best[order]
+
+
+@dataclass(frozen=True)
+class HogParams:
+    win_stride: int = param(8, "window step in pixels, a multiple of 8; larger is faster and misses more", ge=8)
+    scale: float = param(1.05, "image pyramid factor between levels; larger is faster and coarser", gt=1.0)
+    hit_threshold: float = param(0.0, "minimum SVM score of a window (the raw score scale)")
+    group_threshold: int = param(2, "a person needs more than this many overlapping windows; 0 keeps every "
+                                    "window ungrouped", ge=0)
+    downscale: float = param(1.0, "shrink the image by this factor first: faster, but people under "
+                                  "128 x downscale pixels tall are missed", ge=1.0)
+    upscale: float = param(1.0, "enlarge the image by this factor first, to find people under 128 pixels "
+                                "tall (slower)", ge=1.0)
+    max_levels: int = param(64, "at most this many pyramid levels", ge=1)
+
+
+class HogDetector(DetectorStage):
+    """HOG + linear SVM people detector (OpenCV's default people model); weak, needs no weights."""
+
+    name = "hog"
+    Params = HogParams
+    needs_images = True
+
+    def __init__(self, params: HogParams, sequence: SequenceInfo) -> None:
+        super().__init__(params, sequence)
+        if params.win_stride % CELL:
+            raise MifkitError(f"expected a multiple of {CELL}, got {params.win_stride}", key="detector.params.win_stride")
+        if params.downscale != 1.0 and params.upscale != 1.0:
+            raise MifkitError("set downscale or upscale, not both", key="detector.params.upscale")
+        self.windows = 0
+
+    def detect(self, frame: Frame) -> Detections:
+        image = frame.image()
+        factor = self.params.upscale / self.params.downscale
+        height, width = image.shape[:2]
+        boxes, scores = [], []
+        step = self.params.win_stride // CELL
+        level_scale = 1.0
+        for _ in range(self.params.max_levels):
+            size = (int(round(width * factor / level_scale)), int(round(height * factor / level_scale)))
+            if size[0] < WIN_W or size[1] < WIN_H:
+                break
+            level = image if size == (width, height) else cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+            grid = window_scores(level)[::step, ::step]
+            self.windows += grid.size
+            iy, ix = np.nonzero(grid >= self.params.hit_threshold)
+            if len(iy):
+                # window corners in level pixels -> original pixels (per-axis, exact for the resize)
+                sx, sy = width / size[0], height / size[1]
+                x0, y0 = ix * self.params.win_stride, iy * self.params.win_stride
+                boxes.append(np.column_stack([x0 * sx, y0 * sy, (x0 + WIN_W) * sx, (y0 + WIN_H) * sy]))
+                scores.append(grid[iy, ix])
+            level_scale *= self.params.scale
+        if not boxes:
+            return Detections(np.zeros((0, 4)), np.zeros(0))
+        all_boxes, all_scores = np.concatenate(boxes), np.concatenate(scores)
+        out_boxes, out_scores = group_boxes(all_boxes, all_scores, self.params.group_threshold)
+        np.clip(out_boxes[:, 0::2], 0.0, float(width), out=out_boxes[:, 0::2])
+        np.clip(out_boxes[:, 1::2], 0.0, float(height), out=out_boxes[:, 1::2])
+        return Detections(out_boxes.astype(np.float64), out_scores.astype(np.float64))
+
+    def stats(self) -> dict[str, float | int]:
+        return {"hog_windows": self.windows}
