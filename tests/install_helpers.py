@@ -14,9 +14,8 @@ from pathlib import Path
 
 
 def clean_env(**extra: str) -> dict[str, str]:
-    """This process's environment without the plugin allow-list or a PYTHONPATH (what runs must come
-    from what was installed), plus `extra`."""
-    env = {k: v for k, v in os.environ.items() if k not in ("MIFKIT_PLUGINS", "PYTHONPATH")}
+    """This process's environment without the plugin allow-list, plus `extra`."""
+    env = {k: v for k, v in os.environ.items() if k != "MIFKIT_PLUGINS"}
     env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
     env.update(extra)
     return env

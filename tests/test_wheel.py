@@ -22,12 +22,19 @@ import pytest
 
 from conftest import MINI_SEQ, ROOT
 from helpers import make_tud_clip
-from install_helpers import make_venv, run_in
+from install_helpers import make_venv
+from install_helpers import run_in as _run_in
 from mifkit.cli import main
 from mifkit.evaluation import evaluate
 
 SOURCES = ("pyproject.toml", "README.md", "mifkit", "plugins", "pipelines")
 BUILD_JUNK = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build", "dist")
+
+
+def run_in(cmd, cwd, **extra_env: str):
+    """`install_helpers.run_in` with PYTHONPATH emptied (Python ignores an empty one): what runs
+    must come from the installed wheel, never from a source folder on the caller's path."""
+    return _run_in(cmd, cwd, PYTHONPATH="", **extra_env)
 
 
 @pytest.fixture(scope="module")
