@@ -22,6 +22,14 @@ pip=(.venv/bin/python -m pip --disable-pip-version-check -q)
 "${pip[@]}" install "torch==2.13.0"
 "${pip[@]}" install --no-build-isolation -e ".[test]"
 "${pip[@]}" install --no-deps "trackeval==1.3.0"
+# The HTML report's browser test (tests/test_report.py) opens it in Debian's headless chromium.
+# Installed only as root where apt-get exists (CI runs .ci/run as root); elsewhere the test skips.
+if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+  (DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium fonts-dejavu-core \
+    >/dev/null 2>&1 || { apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive \
+    apt-get install -y -qq --no-install-recommends chromium fonts-dejavu-core >/dev/null 2>&1; }) \
+    || echo "setup: chromium could not be installed; the report's browser test will skip" >&2
+fi
 "${pip[@]}" install "supervision>=0.30"
 if .venv/bin/python -m pip show opencv-python >/dev/null 2>&1; then
   "${pip[@]}" uninstall -y opencv-python
