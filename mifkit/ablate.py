@@ -174,6 +174,10 @@ def run_ablation(ablation: Ablation, data: Path, out: Path, *, gt: Path | None =
         except MifkitError as err:
             res.note = f"not run: {err}"
             continue
+        from mifkit.cli import show_text
+        from mifkit.report import write_run_record
+
+        write_run_record(row_out, show_text(pipeline, row.pipeline, row.overrides), seq_results)
         figures = evaluate(row_out, gt, jobs=jobs)["COMBINED"]
         frames = sum(r.frames for r in seq_results)
         loop = sum(r.loop_seconds for r in seq_results)
@@ -237,6 +241,18 @@ def cmd_ablate(args) -> int:
     md, cs = write_tables(results, out, ablation.name)
     sys.stdout.write(format_markdown(results))
     print(f"wrote {md} and {cs}")
+    if args.report:
+        from mifkit.report import write_report
+
+        ran = [(r, ablation.rows[i]) for i, r in enumerate(results) if r.figures]
+        if not ran:
+            raise MifkitError("no row of the ablation ran: nothing to report", file=ablation.source, key="--report")
+        record = {"name": ablation.name, "description": ablation.description,
+                  "rows": [{"label": r.label, "figures": r.figures, "note": r.note} for r in results]}
+        page = write_report([out / _slug(row.label) for _, row in ran], Path(args.gt) if args.gt else data,
+                            out / f"{ablation.name}.html", names=[r.label for r, _ in ran],
+                            title=f"mifkit ablation {ablation.name}", ablation=record)
+        print(f"wrote {page}")
     return 0
 
 
@@ -249,4 +265,6 @@ def register(subparsers) -> None:
     p.add_argument("--jobs", type=int, default=1, help="sequences tracked (and evaluated) in parallel")
     p.add_argument("--out", required=True, help="folder for the per-row results and the table")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--report", action="store_true",
+                   help="also write OUT/<name>.html: the table as grouped bars and every row's full report")
     p.set_defaults(func=cmd_ablate)

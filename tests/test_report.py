@@ -205,3 +205,22 @@ def test_mot17_report_of_mi_and_kalman_passes_the_browser_check(cli, tmp_path):
     _assert_tables_match_eval(cli, page, runs, data, tmp_path)
     check, image, stderr = _browse(page, tmp_path)
     _assert_page_ok(check, image, stderr, min_images=2)
+
+
+def test_ablate_report_has_the_table_as_bars_and_passes_the_browser_check(tmp_path, capsys):
+    from mifkit.cli import main
+    from test_ablate import DATA as MOTION_SEQS, GMC, write_setup
+
+    ab = write_setup(tmp_path)
+    ab.write_text("name: tiny\nrows:\n  - {label: Kalman, pipeline: base.yaml}\n"
+                  "  - {label: Kalman+ECC, pipeline: kecc.yaml}\n  - {label: MI no camera, pipeline: mi_nocam.yaml}\n")
+    out = tmp_path / "o"
+    assert main(["ablate", str(ab), "--data", str(MOTION_SEQS), "--camera-motion", str(GMC), "--out", str(out),
+                 "--quiet", "--report"]) == 0
+    page = out / "tiny.html"
+    html = page.read_text(encoding="utf-8")
+    assert 'alt="ablation bars"' in html and '<table class="ablation">' in html
+    assert html.count('<table class="metrics"') == 3  # one per row (all three ran: camera motion from files)
+    _no_network_references(page)
+    check, image, stderr = _browse(page, tmp_path)
+    _assert_page_ok(check, image, stderr, min_images=3)
