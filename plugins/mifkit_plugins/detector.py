@@ -72,7 +72,7 @@ class OnnxParams:
     person_class: int = param(0, "index of the person class among the model's classes (0 for COCO)", ge=0)
     score_threshold: float = param(0.1, "drop boxes whose person score (yolox: objectness x class) is below "
                                          "this, before NMS", ge=0.0)
-    nms_iou: float = param(0.65, "greedy NMS over the person boxes at this IoU", gt=0.0, le=1.0)
+    nms_iou: float = param(0.65, "non-maximum suppression of person boxes overlapping a better one above this IoU", gt=0.0, le=1.0)
     channels: Literal["auto", "rgb", "bgr"] = param("auto", "channel order the model expects; auto = rgb for "
                                                             "yolov8 (ultralytics), bgr for yolox")
     pixel_range: Literal["auto", "0-1", "0-255"] = param("auto", "input pixel range; auto = 0-1 for yolov8, "

@@ -11,8 +11,9 @@ from mifkit.plugins import hookimpl
 
 from mifkit_example_plugin.association import GreedyAssociation
 from mifkit_example_plugin.blocking import RadiusBlocking
+from mifkit_example_plugin.detector import MotionBlobDetector
 
 
 @hookimpl
 def register_stages():
-    return [RadiusBlocking, GreedyAssociation]
+    return [RadiusBlocking, GreedyAssociation, MotionBlobDetector]
