@@ -367,6 +367,7 @@ class _Sink:
 
     def commit(self) -> Path:
         self.finish()
+        _plain_mode(self.tmp)
         os.replace(self.tmp, self.out)
         return self.out
 
@@ -410,6 +411,7 @@ class _JpegSink(_Sink):
         (self.tmp / f"{frame:06d}.jpg").write_bytes(data.tobytes())
 
     def commit(self) -> Path:
+        _plain_mode(self.tmp)
         if not self.out.exists():
             os.replace(self.tmp, self.out)
             return self.out
@@ -434,6 +436,16 @@ class _GifSink(_Sink):
         if self.frames:
             self.frames[0].save(self.tmp, format="GIF", save_all=True, append_images=self.frames[1:],
                                 duration=round(1000 / self.fps), loop=0, optimize=False)
+
+
+def _plain_mode(path: Path) -> None:
+    """The mode `open()` / `mkdir()` would give (temporary names are created private)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~mask)
+    if path.is_dir():
+        for item in path.iterdir():
+            os.chmod(item, 0o666 & ~mask)
 
 
 def _sink_for(out: Path, fps: float) -> _Sink:
