@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -28,8 +29,14 @@ def cli(capsys):
 
 
 def needs_shared(path: Path) -> Path:
+    """Skip only when ../shared is not beside the repo at all (a fresh clone); where it is, the data
+    must be there and readable, so a broken copy fails instead of skipping silently."""
+    if not SHARED_DATA.parent.exists():
+        pytest.skip(f"../shared not beside the repo (needed: {path})")
     if not path.exists():
-        pytest.skip(f"{path} not available (../shared beside the repo)")
+        pytest.fail(f"../shared exists but {path} is missing")
+    if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
+        pytest.fail(f"../shared exists but {path} is not readable")
     return path
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import needs_shared
 from mifkit.evaluation import evaluate
 
 FIXTURE = Path(__file__).resolve().parent / "data" / "eval"
@@ -167,11 +168,10 @@ def test_parallel_jobs_give_identical_figures(ours):
     assert evaluate(RESULTS, GT, jobs=2) == ours
 
 
-@pytest.mark.skipif(not (SHARED_DATA / "MOT17" / "train").is_dir()
-                    or not (SHARED_DATA / "peer_results" / "MPNTrack").is_dir(),
-                    reason="shared MOT17 data not available")
 def test_full_mot17_mpntrack_parity():
-    results = evaluate(SHARED_DATA / "peer_results" / "MPNTrack", SHARED_DATA / "MOT17" / "train", jobs=2)
+    # runs wherever ../shared is beside the repo; missing or unreadable data there fails, not skips
+    results = evaluate(needs_shared(SHARED_DATA / "peer_results" / "MPNTrack"),
+                       needs_shared(SHARED_DATA / "MOT17" / "train"), jobs=2)
     assert len(results) == 22
     combined = results["COMBINED"]
     assert round(combined["HOTA"], 2) == 61.90
