@@ -4,7 +4,10 @@
         --camera-motion /work/shared/data/gmc/MOTChallenge [--pipeline pipelines/mi.yaml] \
         [--baseline pipelines/kalman.yaml] [--repeats 3]
 
-The loop time is the runner's `loop_seconds` (the frame loop only: no file reading or writing).
+The loop time is the time spent inside `Tracker.update` (the frame loop only: no file reading or
+writing). `runner_v0` is the pipeline again through the frame loop as the runner ran it before the
+`Tracker` existed (`runner_loop_v0.py`, frozen): the ratio pipeline / runner_v0 is the cost of the
+public per-frame API (per-frame input checks and preprocessing, the returned `Tracks`).
 A plain-numpy SORT loop (`PlainSort`, no mifkit stages, same detections as the baseline) is timed
 as a second, implementation-independent reference. Pipeline and baselines are run alternately `repeats` times over every sequence; the best repeat of
 each is reported (the least disturbed by other processes on a shared machine), with the median too.
@@ -21,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 class PlainSort:
@@ -91,13 +95,14 @@ class PlainSort:
 def measure_plain_sort(pipeline, seq_dirs) -> tuple[int, float]:
     """Frames and loop seconds of PlainSort over the same preprocessed detections as `pipeline`."""
     from mifkit.io.mot import read_detections, read_seqinfo
-    from mifkit.runner import preprocess_detections
+    from mifkit.runner import preprocess_detections, sequence_score_scale
 
     frames = 0
     seconds = 0.0
     for seq_dir in seq_dirs:
         seq = read_seqinfo(seq_dir)
-        table = preprocess_detections(read_detections(seq_dir / "det" / "det.txt", seq), pipeline.detections, seq)
+        table = preprocess_detections(read_detections(seq_dir / "det" / "det.txt", seq), pipeline.detections,
+                                      sequence_score_scale(pipeline, seq))
         bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left")
         per_frame = [table.boxes[bounds[f]:bounds[f + 1]] for f in range(seq.length)]
         t0 = time.perf_counter()
@@ -107,13 +112,30 @@ def measure_plain_sort(pipeline, seq_dirs) -> tuple[int, float]:
     return frames, seconds
 
 
-def measure(pipeline, registry, seq_dirs, options) -> tuple[int, float]:
+def measure_legacy(pipeline, registry, seq_dirs, options, expected: dict | None = None) -> tuple[int, float]:
+    """The pre-Tracker loop on the same sequences; with `expected`, checks it gives the same rows."""
+    from runner_loop_v0 import legacy_track
+
+    frames = 0
+    seconds = 0.0
+    for seq_dir in seq_dirs:
+        n, loop, rows = legacy_track(seq_dir, pipeline, registry, options)
+        if expected is not None and not np.array_equal(rows, expected[seq_dir]):
+            raise SystemExit(f"runner_v0 and Tracker disagree on {seq_dir.name}: not the same work")
+        frames += n
+        seconds += loop
+    return frames, seconds
+
+
+def measure(pipeline, registry, seq_dirs, options, keep: dict | None = None) -> tuple[int, float]:
     from mifkit.runner import track_sequence
 
     frames = 0
     seconds = 0.0
     for seq_dir in seq_dirs:
         r = track_sequence(seq_dir, pipeline, registry, options)
+        if keep is not None:
+            keep[seq_dir] = r.rows
         frames += r.frames
         seconds += r.loop_seconds
     return frames, seconds
@@ -140,20 +162,24 @@ def main(argv: list[str] | None = None) -> int:
     seq_dirs = find_sequences(Path(args.data))
     named = {"pipeline": resolve_pipeline(args.pipeline, registry),
              "baseline": resolve_pipeline(args.baseline, registry)}
-    fps: dict[str, list[float]] = {k: [] for k in (*named, "plain_sort")}
+    fps: dict[str, list[float]] = {k: [] for k in (*named, "runner_v0", "plain_sort")}
     frames = 0
+    rows: dict = {}
     for _ in range(max(1, args.repeats)):
         for key, pipeline in named.items():
-            frames, seconds = measure(pipeline, registry, seq_dirs, options)
+            frames, seconds = measure(pipeline, registry, seq_dirs, options, rows if key == "pipeline" else None)
             fps[key].append(frames / seconds)
+        frames, seconds = measure_legacy(named["pipeline"], registry, seq_dirs, options, rows)
+        fps["runner_v0"].append(frames / seconds)
         frames, seconds = measure_plain_sort(named["baseline"], seq_dirs)
         fps["plain_sort"].append(frames / seconds)
     best = {k: max(v) for k, v in fps.items()}
-    names = {k: p.name for k, p in named.items()} | {"plain_sort": "plain-numpy SORT"}
+    names = {k: p.name for k, p in named.items()} | {"plain_sort": "plain-numpy SORT",
+                                                      "runner_v0": f"{named['pipeline'].name} (v0 loop)"}
     for key in fps:
         print(f"{key:<10} {names[key]:<17} {best[key]:8.0f} frames/s (best of {len(fps[key])}; "
               f"median {statistics.median(fps[key]):.0f}) over {frames} frames")
-    for base in ("baseline", "plain_sort"):
+    for base in ("runner_v0", "baseline", "plain_sort"):
         print(f"ratio {names['pipeline']} / {names[base]}: {best['pipeline'] / best[base]:.2f}")
     return 0
 

@@ -180,8 +180,9 @@ def _optional_commands(sub, argv: list[str]) -> None:
 
     `mifkit reid ...` needs torch to declare its options; every other command must not pay for
     importing it, so the reid parser is built in full only when `reid` is the command."""
-    from mifkit import ablate
+    from mifkit import ablate, track
 
+    track.register(sub)
     ablate.register(sub)
     from mifkit import render, report
 

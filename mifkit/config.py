@@ -11,7 +11,7 @@ import dataclasses
 import difflib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
@@ -32,9 +32,13 @@ Locations = dict[Key, tuple[str, int | None]]
 class DetectionParams:
     """Detection preprocessing, applied per sequence before tracking."""
 
-    min_score: float | None = param(None, "drop detections scoring below this (null: keep all)")
-    min_score_per_detector: dict[str, float] = param(
-        {}, "min_score by detector suffix of the sequence name (DPM, FRCNN, SDP); overrides min_score")
+    score_scale: Literal["auto", "probability", "dpm", "rank", "anchors"] = param(
+        "auto", "how raw detector scores map onto the normalised scale every score threshold uses "
+                "(see docs/pipelines.md, 'Score thresholds'); auto: as given while scores lie in [0, 1], "
+                "else their running rank")
+    score_anchors: list[list[float]] | None = param(
+        None, "score_scale anchors: [[raw, normalised], ...], increasing, linear in between")
+    min_score: float | None = param(None, "drop detections whose normalised score is below this (null: keep all)")
     nms_iou: float | None = param(None, "greedy NMS over each frame's detections at this IoU (null: off)",
                                   ge=0.0, le=1.0)
     min_height: float = param(0.0, "drop detections lower than this many pixels", ge=0.0)
@@ -329,6 +333,13 @@ def validate(data: dict, loc: Locations, registry: Registry, *, source: Path | N
     if not isinstance(det_raw, dict):
         raise fail("detections", "expected a mapping of detection preprocessing parameters")
     detections = build_params(DetectionParams, det_raw, prefix="detections", locate=locate)
+    if detections.score_scale == "anchors" or detections.score_anchors is not None:
+        from mifkit.scores import make_score_scale
+
+        try:
+            make_score_scale("anchors", detections.score_anchors)
+        except MifkitError as err:
+            raise fail(err.key or "detections.score_anchors", err.message) from None
 
     stages: dict[str, StageSpec] = {}
     for kind in KINDS:

@@ -1,30 +1,31 @@
-"""The runner: owns the frame loop and the track store, and calls one stage per kind.
+"""`mifkit run`: MOTChallenge sequence folders through a `Tracker`, one result file per sequence.
 
-Per frame: camera warp (if the motion stage uses it) -> motion predict -> blocking candidates ->
-ReID embeddings -> motion / appearance distances for candidate pairs -> association -> update of
-matched tracks -> lifecycle (births, report, deaths). After the last frame the lifecycle stage
-post-processes the whole result, and one MOTChallenge file per sequence is written atomically.
+A thin client of `mifkit.tracker.Tracker`: it reads seqinfo.ini and det/det.txt, hands each frame's
+detections (and, lazily, its image and any cached camera warp) to `Tracker.update`, and writes
+`Tracker.finish()` atomically. The camera-motion cache (GMC files) is a file concern and lives here.
 """
 
 from __future__ import annotations
 
 import os
-import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from mifkit.config import DetectionParams, Pipeline
 from mifkit.errors import MifkitError
-from mifkit.geometry import nms
+from mifkit.io.paths import safe_output_path
 from mifkit.io.mot import DetectionTable, ImageLoader, find_sequences, read_detections, read_seqinfo, write_results
 from mifkit.plugins import Registry
-from mifkit.stages import (KINDS, AssociationInput, Detections, Frame, Matches, SequenceInfo, Stage)
-from mifkit.tracks import TrackStore
+from mifkit.scores import make_score_scale, scale_for_detector
+from mifkit.stages import SequenceInfo, Stage
+from mifkit.tracker import TIMED, DetectionFilter, Tracker, stage_params_record
 
-TIMED = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle")
+__all__ = ["TIMED", "RunOptions", "SequenceResult", "CameraMotionSource", "preprocess_detections",
+           "track_sequence", "run", "timing_table"]
 
 
 @dataclass
@@ -38,41 +39,21 @@ class SequenceResult:
     name: str
     rows: np.ndarray  # (R, 7) frame, id, x1, y1, x2, y2, score
     frames: int
-    loop_seconds: float  # the frame loop only (no file reading or writing)
+    loop_seconds: float  # time inside Tracker.update (no file reading or writing)
     stage_seconds: dict[str, float] = field(default_factory=dict)
     stats: dict[str, float | int] = field(default_factory=dict)
 
 
-def preprocess_detections(table: DetectionTable, params: DetectionParams, seq: SequenceInfo) -> DetectionTable:
-    """Score threshold, minimum height and optional per-frame NMS, as the pipeline declares."""
-    threshold = params.min_score
-    if seq.detector is not None and seq.detector in params.min_score_per_detector:
-        threshold = params.min_score_per_detector[seq.detector]
-    keep = np.ones(len(table), dtype=bool)
-    if threshold is not None:
-        keep &= table.scores >= threshold
-    if params.min_height > 0:
-        keep &= (table.boxes[:, 3] - table.boxes[:, 1]) >= params.min_height
-    table = table.select(keep)
-    if params.nms_iou is not None and len(table):
-        bounds = np.searchsorted(table.frames, np.unique(table.frames), side="left").tolist() + [len(table)]
-        kept = [start + nms(table.boxes[start:end], table.scores[start:end], params.nms_iou)
-                for start, end in zip(bounds[:-1], bounds[1:])]
-        table = table.select(np.concatenate(kept))
-    return table
-
-
-def build_stages(pipeline: Pipeline, registry: Registry, seq: SequenceInfo) -> dict[str, Stage]:
-    stages = {}
-    for kind in KINDS:
-        spec = pipeline.stages[kind]
-        cls = registry.get(kind, spec.name).cls  # type: ignore[union-attr]
-        if cls.needs_images and cls.active and not seq.has_images:
-            raise MifkitError(f"{kind} stage '{spec.name}' needs images, but sequence '{seq.name}' has none "
-                              f"(no {seq.image_ext} files in its image folder)", key=f"{kind}.use")
-        stages[kind] = cls(spec.params, seq)
-    return stages
-
+def preprocess_detections(table: DetectionTable, params: DetectionParams, score_scale: str = "auto") -> DetectionTable:
+    """The detections a Tracker keeps from a whole table (the per-frame `DetectionFilter`, frame by
+    frame), for clients that need them without tracking (benchmarks' baselines)."""
+    filt = DetectionFilter(params, make_score_scale(score_scale, params.score_anchors))
+    bounds = np.searchsorted(table.frames, np.unique(table.frames), side="left").tolist() + [len(table)]
+    kept = []
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        rows = filt(table.boxes[lo:hi], table.scores[lo:hi])[2]
+        kept.append(lo + (np.arange(hi - lo) if rows is None else rows))
+    return table.select(np.concatenate(kept) if kept else np.zeros(0, dtype=np.intp))
 
 class CameraMotionSource:
     """Per-frame camera warps: from a camera-motion file when one exists, else from the camera stage.
@@ -89,12 +70,11 @@ class CameraMotionSource:
         self.stage = stage
         self.seq = seq
         self.directory = directory
-        self.quantize = files.quantize_warp
         self.cached: np.ndarray | None = None
         self.computed: list[np.ndarray] = []
         self.path = None
         self.stale = False  # a cache of other camera settings was found and is recomputed
-        self.source = files.canonical_source({"use": stage.name, "params": _params_record(stage.params)}) \
+        self.source = files.canonical_source({"use": stage.name, "params": stage_params_record(stage.params)}) \
             if stage.active else None
         if directory is not None:
             self.path = files.find_camera_motion(directory, seq.name)
@@ -119,12 +99,13 @@ class CameraMotionSource:
                 raise MifkitError(f"motion stage '{motion_name}' needs camera motion for sequence '{seq.name}': "
                                   f"it has no images and {where}", key="--camera-motion")
 
-    def warp(self, frame: Frame, detections: Detections) -> np.ndarray:
-        if self.cached is not None:
-            return self.cached[frame.index - 1]
-        warp = self.quantize(self.stage.estimate(frame, detections))  # type: ignore[attr-defined]
-        self.computed.append(warp)
-        return warp
+    def cached_warp(self, frame_index: int) -> np.ndarray | None:
+        """The file's warp for this frame, or None: the tracker's camera stage estimates it."""
+        return None if self.cached is None else self.cached[frame_index - 1]
+
+    def record(self, warp: np.ndarray | None) -> None:
+        if self.cached is None and warp is not None:
+            self.computed.append(warp)
 
     def finish(self) -> None:
         if self.cached is None and self.directory is not None and len(self.computed) == self.seq.length:
@@ -141,152 +122,51 @@ class CameraMotionSource:
                 pass  # a read-only cache folder is fine: the run's result does not depend on it
 
 
-def _params_record(params) -> dict:
-    """A stage's parameters as a plain dict (for the camera-motion cache's source record)."""
-    return asdict(params) if is_dataclass(params) else {}
+def sequence_score_scale(pipeline: Pipeline, seq: SequenceInfo) -> str:
+    """The pipeline's score scale, made concrete for MOT17's named detectors (DPM, FRCNN, SDP)."""
+    return scale_for_detector(pipeline.detections.score_scale, seq.detector)
+
+
+def check_images(stages: dict[str, Stage], seq: SequenceInfo) -> None:
+    for kind, stage in stages.items():
+        if stage.needs_images and stage.active and not seq.has_images:
+            raise MifkitError(f"{kind} stage '{stage.name}' needs images, but sequence '{seq.name}' has none "
+                              f"(no {seq.image_ext} files in its image folder)", key=f"{kind}.use")
 
 
 def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, options: RunOptions,
                    progress=None) -> SequenceResult:
     seq = read_seqinfo(seq_dir)
     table = read_detections(seq_dir / "det" / "det.txt", seq)
-    table = preprocess_detections(table, pipeline.detections, seq)
-    stages = build_stages(pipeline, registry, seq)
-    camera, motion, blocking, reid = stages["camera"], stages["motion"], stages["blocking"], stages["reid"]
-    appearance, association, lifecycle = stages["appearance"], stages["association"], stages["lifecycle"]
-    uses_camera = getattr(motion, "uses_camera_motion", False)
-    cam_source = CameraMotionSource(camera, seq, options.camera_motion_dir, pipeline.stages["motion"].name) \
-        if uses_camera else None
-    use_reid = reid.active
-    store = TrackStore(("motion", "appearance"))
-    mstate = store.columns["motion"]
-    astate = store.columns["appearance"]
+    tracker = Tracker(pipeline, frame_size=(seq.width, seq.height), fps=seq.frame_rate, name=seq.name,
+                      score_scale=sequence_score_scale(pipeline, seq), registry=registry, image_dir=seq.image_dir)
+    check_images(tracker.stages, seq)
+    cameras = CameraMotionSource(tracker.stages["camera"], seq, options.camera_motion_dir,
+                                 pipeline.stages["motion"].name) if tracker.uses_camera_motion else None
     loader = ImageLoader(seq) if seq.has_images else None
-    timers = dict.fromkeys(TIMED, 0.0)
-    clock = time.perf_counter
-    out_rows: list[np.ndarray] = []
-    use_det_boxes = lifecycle.output_boxes() == "detection"
-    dof = getattr(motion, "distance_dof", 4)
-
-    bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left")
-    loop_start = clock()
+    bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left").tolist()
+    boxes, scores = table.boxes, table.scores
+    update = tracker.update
     for f in range(1, seq.length + 1):
         lo, hi = bounds[f - 1], bounds[f]
-        dets = Detections(table.boxes[lo:hi], table.scores[lo:hi])
-        frame = Frame(f, seq, loader)
-        n_tracks = len(store)
-
-        t0 = clock()
-        if cam_source is not None:
-            frame.camera_warp = cam_source.warp(frame, dets)
-        t1 = clock()
-        timers["camera"] += t1 - t0
-        if n_tracks:
-            motion.predict(mstate, frame)
-            store.core["age"] += 1
-            store.core["time_since_update"] += 1
-        pred = motion.boxes(mstate) if n_tracks else np.zeros((0, 4))
-        t2 = clock()
-        timers["motion"] += t2 - t1
-
-        n_dets = len(dets)
-        emb = None
-        if use_reid and n_dets:
-            emb = reid.embed(frame, dets)
-        t3 = clock()
-        timers["reid"] += t3 - t2
-
-        if n_tracks and n_dets:
-            cands = blocking.candidates(pred, dets, frame)
-            t4 = clock()
-            timers["blocking"] += t4 - t3
-            md = motion.distance(mstate, cands, dets) if len(cands) else np.zeros(0)
-            t5 = clock()
-            timers["motion"] += t5 - t4
-            ad = appearance.distance(astate, cands, emb, dets, frame) if (use_reid and len(cands)) else None
-            t6 = clock()
-            timers["appearance"] += t6 - t5
-            matches = association.associate(AssociationInput(
-                f, store.view(), pred, dets, cands, md, dof, ad))
-            t7 = clock()
-            timers["association"] += t7 - t6
+        image = partial(loader, f) if loader is not None else None
+        if cameras is None:
+            update(boxes[lo:hi], scores[lo:hi], image=image)
         else:
-            matches = Matches(np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
-            t7 = clock()
-
-        m_rows, m_dets = matches.track_idx, matches.det_idx
-        if len(m_rows):
-            motion.update(mstate, m_rows, dets.boxes[m_dets], frame)
-            store.core["hits"][m_rows] += 1
-            store.core["time_since_update"][m_rows] = 0
-        t8 = clock()
-        timers["motion"] += t8 - t7
-        if use_reid and len(m_rows):
-            appearance.update(astate, m_rows, emb, m_dets, dets, frame)
-        t9 = clock()
-        timers["appearance"] += t9 - t8
-
-        # births
-        if n_dets:
-            unmatched = np.ones(n_dets, dtype=bool)
-            unmatched[m_dets] = False
-            new = lifecycle.spawn(dets, unmatched.nonzero()[0], frame)
-            if len(new):
-                t10 = clock()
-                cols = {"motion": motion.init_state(dets.boxes[new], frame)}
-                t11 = clock()
-                timers["motion"] += t11 - t10
-                if use_reid:
-                    cols["appearance"] = appearance.init_state(emb, new, dets, frame)
-                timers["appearance"] += clock() - t11
-                n_before = len(store)
-                store.add(len(new), f, cols)
-                m_rows = np.concatenate([m_rows, np.arange(n_before, len(store))])
-                m_dets = np.concatenate([m_dets, new])
-        t12 = clock()
-
-        # report and prune
-        view = store.view()
-        if len(store):
-            report = lifecycle.report(view, frame)
-            rep_rows = report.nonzero()[0]
-            if len(rep_rows):
-                if use_det_boxes:
-                    det_of = np.full(len(store), -1, dtype=np.intp)
-                    det_of[m_rows] = m_dets
-                    rep_rows = rep_rows[det_of[rep_rows] >= 0]
-                    boxes = dets.boxes[det_of[rep_rows]]
-                    scores = dets.scores[det_of[rep_rows]]
-                else:
-                    boxes = motion.boxes(mstate)[rep_rows]
-                    score_of = np.ones(len(store))
-                    score_of[m_rows] = dets.scores[m_dets] if len(m_rows) else 1.0
-                    scores = score_of[rep_rows]
-                block = np.empty((len(rep_rows), 7))
-                block[:, 0] = f
-                block[:, 1] = view.ids[rep_rows]
-                block[:, 2:6] = boxes
-                block[:, 6] = scores
-                out_rows.append(block)
-            store.keep(lifecycle.keep(view, frame))
-        timers["lifecycle"] += clock() - t12
+            update(boxes[lo:hi], scores[lo:hi], image=image, camera_warp=cameras.cached_warp(f))
+            cameras.record(tracker.last_camera_warp)
         if progress is not None and f % 50 == 0:
             progress.update(50)
-    loop_seconds = clock() - loop_start
     if progress is not None:
         progress.update(seq.length % 50)
-    if cam_source is not None:
-        cam_source.finish()
-
-    rows = np.concatenate(out_rows) if out_rows else np.zeros((0, 7))
-    rows = lifecycle.finalize(rows)
-    stats: dict[str, float | int] = {}
-    if cam_source is not None and cam_source.stale:
+    if cameras is not None:
+        cameras.finish()
+    rows = tracker.finish()
+    stats = tracker.stats()
+    if cameras is not None and cameras.stale:
         stats["camera_motion.stale_cache_recomputed"] = 1
-    for kind, stage in stages.items():
-        for k, v in stage.stats().items():
-            stats[f"{kind}.{k}"] = v
-    return SequenceResult(seq.name, rows, seq.length, loop_seconds, timers, stats)
+    t = tracker.timings
+    return SequenceResult(seq.name, rows, seq.length, t.loop_seconds, dict(t.stage_seconds), stats)
 
 
 def _worker(args) -> SequenceResult:
@@ -305,9 +185,11 @@ def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, optio
         jobs: int = 1, overrides: list[str] | None = None) -> list[SequenceResult]:
     """Track every sequence under `data`, writing OUT/<sequence>.txt; returns per-sequence results."""
     seq_dirs = find_sequences(data)
-    for seq_dir in seq_dirs:  # fail fast on bad metadata before any tracking work
-        read_seqinfo(seq_dir)
-    total = sum(read_seqinfo(s).length for s in seq_dirs)
+    total = 0
+    for seq_dir in seq_dirs:  # every input checked before any tracking work or result file
+        seq = read_seqinfo(seq_dir)
+        read_detections(seq_dir / "det" / "det.txt", seq)
+        total += seq.length
     results: list[SequenceResult] = []
     bar = None
     if options.progress:
@@ -320,14 +202,14 @@ def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, optio
             tasks = [(s, pipeline.source, list(overrides or []), options, allow) for s in seq_dirs]
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 for seq_dir, result in zip(seq_dirs, pool.map(_worker, tasks)):
-                    write_results(out_dir / f"{result.name}.txt", result.rows)
+                    write_results(safe_output_path(out_dir, result.name, ".txt"), result.rows)
                     results.append(result)
                     if bar is not None:
                         bar.update(result.frames)
         else:
             for seq_dir in seq_dirs:
                 result = track_sequence(seq_dir, pipeline, registry, options, progress=bar)
-                write_results(out_dir / f"{result.name}.txt", result.rows)
+                write_results(safe_output_path(out_dir, result.name, ".txt"), result.rows)
                 results.append(result)
     finally:
         if bar is not None:

@@ -1,7 +1,7 @@
 """The stage interfaces: the architecture of mifkit.
 
-A tracker is one stage per kind, run frame by frame by `mifkit.runner`. The runner owns the frame
-loop and the track store; a stage sees only the small typed values defined here and the per-track
+A tracker is one stage per kind, run frame by frame by `mifkit.Tracker`. The tracker owns the
+frame loop and the track store; a stage sees only the small typed values defined here and the per-track
 columns it created itself. Boxes are always float64 `x1, y1, x2, y2` (top-left, bottom-right) in
 full-resolution pixels. Every method is vectorised over tracks / detections / candidate pairs.
 
@@ -276,6 +276,10 @@ class LifecycleStage(Stage):
     def keep(self, tracks: TrackView, frame: Frame) -> np.ndarray:
         """(T,) bool: tracks that survive into the next frame."""
         raise NotImplementedError
+
+    def confirmed(self, tracks: TrackView, frame: Frame) -> np.ndarray:
+        """(T,) bool: tracks whose rows the online output may show now (every one, by default)."""
+        return np.ones(len(tracks), dtype=bool)
 
     def output_boxes(self) -> str:
         """'state' (the motion estimate after update) or 'detection' (the matched box)."""

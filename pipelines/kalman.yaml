@@ -5,7 +5,7 @@
 name: kalman
 description: SORT-like baseline - fading-memory Kalman filter, IoU assignment, min hits / max age.
 detections:
-  min_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}
+  min_score: 0.5   # normalised scale: DPM margin 0.0, probability 0.5
 motion:
   use: kalman
   params: {std_position: 0.05, std_velocity: 0.00625, std_measurement: 0.05}

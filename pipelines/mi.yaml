@@ -5,9 +5,12 @@
 name: mi
 description: MIFT motion integration - Kalman with F_c = [[I, (dt+Ic) I], [0, I]], camera warp, Mahalanobis-gated rounds.
 detections:
-  # DPM scores are SVM margins (about -0.5 .. 4.8), FRCNN / SDP scores are in (0, 1]: the low
-  # threshold keeps detections for the second (low-score) association round.
-  min_score_per_detector: {DPM: -0.5, FRCNN: 0.1, SDP: 0.1}
+  # Every threshold is on the normalised score scale (docs/pipelines.md, "Score thresholds"):
+  # probabilities as given, DPM margins through the dpm anchors (raw -0.5 / 0.3 are 0.1 / 0.6),
+  # any other detector through the running rank of its scores. The low threshold keeps detections
+  # for the second (low-score) association round.
+  score_scale: auto
+  min_score: 0.1
 motion:
   use: mi
 blocking:
@@ -16,7 +19,7 @@ blocking:
 association:
   use: mif
   params:
-    high_score_per_detector: {DPM: 0.3, FRCNN: 0.6, SDP: 0.6}
+    high_score: 0.6
     min_iou: 0.3
     low_min_iou: 0.5
 lifecycle:
@@ -25,5 +28,5 @@ lifecycle:
     min_hits: 3
     max_age: 60          # frames a lost track is kept (matched again by IoU of its prediction)
     min_length: 5
-    min_birth_score_per_detector: {DPM: 0.3, FRCNN: 0.6, SDP: 0.6}
+    min_birth_score: 0.6
     interpolate_max_gap: 40   # post-processing, not in the paper: see docs/motion.md

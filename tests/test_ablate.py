@@ -18,7 +18,7 @@ REPO_PIPELINES = Path(__file__).resolve().parents[1] / "pipelines"
 
 BASE = """\
 name: base
-detections: {min_score_per_detector: {DPM: 0.0, FRCNN: 0.5, SDP: 0.5}}
+detections: {min_score: 0.5}
 motion: {use: kalman}
 association: {use: mif}
 lifecycle: {use: default, params: {min_hits: 2, min_length: 3}}

@@ -54,15 +54,15 @@ def test_mahalanobis_gate_blocks_overlapping_pair_of_an_old_track():
 
 
 def test_low_score_second_round_only_for_tracks_seen_last_frame():
-    a = MifAssociation(MifParams(high_score_per_detector={"FRCNN": 0.6}), SEQ)
+    a = MifAssociation(MifParams(high_score=0.6), SEQ)
     # score 0.3 < high: round 2, needs IoU >= 0.5 and a track matched in the previous frame
     assert pairs(a.associate(problem([BOX], [NEAR], [0.3]))) == {(0, 0)}
     assert pairs(a.associate(problem([BOX], [NEAR], [0.3], gap=[3]))) == set()
-    b = MifAssociation(MifParams(high_score_per_detector={"FRCNN": 0.6}, second_round=False), SEQ)
+    b = MifAssociation(MifParams(high_score=0.6, second_round=False), SEQ)
     assert pairs(b.associate(problem([BOX], [NEAR], [0.3]))) == set()
-    # per-detector threshold: another detector falls back to high_score (0.5)
-    other = MifAssociation(MifParams(high_score_per_detector={"DPM": 0.0}, second_round=False), SEQ)
-    assert pairs(other.associate(problem([BOX], [NEAR], [0.55]))) == {(0, 0)}
+    # the threshold itself: exactly high_score is a high-score detection
+    assert pairs(b.associate(problem([BOX], [NEAR], [0.6]))) == {(0, 0)}
+    assert pairs(b.associate(problem([BOX], [NEAR], [0.5999]))) == set()
 
 
 def test_high_score_detection_preferred_in_round_one():

@@ -1,4 +1,4 @@
-"""Lifecycle options used by the motion pipelines: per-detector birth score, short-track removal, gap filling."""
+"""Lifecycle options used by the motion pipelines: birth score, short-track removal, gap filling."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ from mifkit_plugins.lifecycle import DefaultLifecycle, LifecycleParams, interpol
 SEQ = SequenceInfo("MOT17-02-DPM", 30.0, 100, 1920, 1080, detector="DPM")
 
 
-def test_birth_score_per_detector_overrides_the_default():
-    dets = Detections(np.zeros((3, 4)), np.array([-0.2, 0.1, 0.6]))
-    life = DefaultLifecycle(LifecycleParams(min_birth_score=0.5, min_birth_score_per_detector={"DPM": 0.0}), SEQ)
-    assert life.spawn(dets, np.arange(3), Frame(1, SEQ, None)).tolist() == [1, 2]
-    other = SequenceInfo("MOT17-02-SDP", 30.0, 100, 1920, 1080, detector="SDP")
-    life = DefaultLifecycle(LifecycleParams(min_birth_score=0.5, min_birth_score_per_detector={"DPM": 0.0}), other)
-    assert life.spawn(dets, np.arange(3), Frame(1, other, None)).tolist() == [2]
+def test_birth_score_threshold_is_inclusive():
+    dets = Detections(np.zeros((4, 4)), np.array([0.2, 0.49, 0.5, 0.6]))
+    life = DefaultLifecycle(LifecycleParams(min_birth_score=0.5), SEQ)
+    assert life.spawn(dets, np.arange(4), Frame(1, SEQ, None)).tolist() == [2, 3]
+    assert life.spawn(dets, np.array([0, 3]), Frame(1, SEQ, None)).tolist() == [3]
+    every = DefaultLifecycle(LifecycleParams(), SEQ)
+    assert every.spawn(dets, np.arange(4), Frame(1, SEQ, None)).tolist() == [0, 1, 2, 3]
 
 
 def rows_of(track_id, frames, x0=0.0, dx=10.0):

@@ -50,9 +50,16 @@ def test_detection_preprocessing_threshold_and_nms():
     seq = read_seqinfo(MINI_SEQ)
     table = read_detections(MINI_SEQ / "det" / "det.txt", seq)
     assert np.all(np.diff(table.frames) >= 0)
-    kept = preprocess_detections(table, DetectionParams(min_score=0.5), seq)
+    kept = preprocess_detections(table, DetectionParams(min_score=0.5), "probability")
     assert len(kept) == int((table.scores >= 0.5).sum())
-    per_det = preprocess_detections(table, DetectionParams(min_score=0.0, min_score_per_detector={"FRCNN": 0.9}), seq)
-    assert per_det.scores.min() >= 0.9  # the sequence name carries the FRCNN suffix
-    nmsed = preprocess_detections(table, DetectionParams(nms_iou=0.3), seq)
-    assert 0 < len(nmsed) <= len(table)
+    # the DPM scale: raw margin 0.0 is normalised 0.5, so the same threshold keeps raw >= 0.0
+    dpm = preprocess_detections(table, DetectionParams(min_score=0.5), "dpm")
+    assert len(dpm) == int((table.scores >= 0.0).sum())
+    # NMS per frame: a near-copy of a box (IoU 0.9) with a lower score goes, a box of another frame stays
+    from mifkit.io.mot import DetectionTable
+
+    box = np.array([100.0, 100.0, 150.0, 250.0])
+    dup = DetectionTable(np.array([1, 1, 2]), np.stack([box, box + [0, 0, 0, 16.7], box]), np.array([0.9, 0.8, 0.7]))
+    nmsed = preprocess_detections(dup, DetectionParams(nms_iou=0.5), "probability")
+    assert nmsed.frames.tolist() == [1, 2] and nmsed.scores.tolist() == [0.9, 0.7]
+    assert len(preprocess_detections(dup, DetectionParams(nms_iou=0.95), "probability")) == 3

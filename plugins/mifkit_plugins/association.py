@@ -107,9 +107,8 @@ def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.nd
 
 @dataclass(frozen=True)
 class MifParams:
-    high_score: float = param(0.5, "detections scoring at least this take part in round 1 and may start tracks")
-    high_score_per_detector: dict[str, float] = param(
-        {}, "high_score by detector suffix of the sequence name (DPM, FRCNN, SDP); overrides high_score")
+    high_score: float = param(0.5, "detections whose normalised score is at least this take part in round 1; "
+                                   "the others only in round 2")
     min_iou: float = param(0.2, "round 1: least IoU of a pair", ge=0.0, le=1.0)
     gate_probability: float = param(0.95, "chi-square gate on the Mahalanobis distance: keep this fraction of "
                                           "true matches (0.95 -> 9.49 for 4 dof)", gt=0.0, lt=1.0)
@@ -130,10 +129,6 @@ class MifAssociation(AssociationStage):
     name = "mif"
     Params = MifParams
 
-    def __init__(self, params: MifParams, sequence) -> None:
-        super().__init__(params, sequence)
-        self.high = params.high_score_per_detector.get(sequence.detector or "", params.high_score)
-
     def associate(self, problem: AssociationInput) -> Matches:
         p = self.params
         c = problem.candidates
@@ -144,7 +139,7 @@ class MifAssociation(AssociationStage):
             return Matches(_EMPTY, _EMPTY)
         t_idx, d_idx = c.track_idx, c.det_idx
         scores = problem.detections.scores
-        high_det = scores >= self.high
+        high_det = scores >= p.high_score
         pair_high = high_det[d_idx]
         md = problem.motion_distance
         gate = chi2_gate(problem.motion_dof, p.gate_probability)

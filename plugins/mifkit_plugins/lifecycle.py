@@ -23,10 +23,8 @@ class LifecycleParams:
                              "before that is dropped with its rows", ge=1)
     max_age: int = param(30, "frames a lost track is kept for reconnection (the paper's time gap)", ge=0,
                           le=MAX_AGE)
-    min_birth_score: float | None = param(None, "unmatched detections below this score start no track "
-                                                "(null: every unmatched detection does)")
-    min_birth_score_per_detector: dict[str, float] = param(
-        {}, "min_birth_score by detector suffix of the sequence name (DPM, FRCNN, SDP); overrides it")
+    min_birth_score: float | None = param(None, "unmatched detections whose normalised score is below this "
+                                                "start no track (null: every unmatched detection does)")
     min_length: int = param(5, "post-processing: trajectories with fewer rows are removed (paper: 5)", ge=1)
     interpolate_max_gap: int = param(0, "post-processing: fill gaps of at most this many missing frames inside a "
                                         "trajectory by linear interpolation of the boxes (0: off; not in the "
@@ -44,7 +42,7 @@ class DefaultLifecycle(LifecycleStage):
     def __init__(self, params: LifecycleParams, sequence) -> None:
         super().__init__(params, sequence)
         self._confirmed: list[np.ndarray] = []
-        self.birth_score = params.min_birth_score_per_detector.get(sequence.detector or "", params.min_birth_score)
+        self.birth_score = params.min_birth_score
 
     def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
         if self.birth_score is None:
@@ -60,6 +58,9 @@ class DefaultLifecycle(LifecycleStage):
     def keep(self, tracks: TrackView, frame: Frame) -> np.ndarray:
         tentative_missed = (tracks.hits < self.params.min_hits) & (tracks.time_since_update > 0)
         return (tracks.time_since_update <= self.params.max_age) & ~tentative_missed
+
+    def confirmed(self, tracks: TrackView, frame: Frame) -> np.ndarray:
+        return tracks.hits >= self.params.min_hits
 
     def output_boxes(self) -> str:
         return self.params.output_box

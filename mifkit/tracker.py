@@ -1,0 +1,379 @@
+"""`mifkit.Tracker`: the one home of the frame loop.
+
+    tracker = Tracker("mift", frame_size=(1920, 1080), fps=30)
+    for image, boxes, scores in my_detector_loop():
+        tracks = tracker.update(boxes, scores, image=image)   # confirmed tracks of this frame
+    rows = tracker.finish()                                   # what `mifkit run` writes
+
+Per frame: detection preprocessing (score scale, thresholds, NMS) -> camera warp (given, or
+estimated from the image by the camera stage) -> motion predict -> ReID -> blocking -> distances ->
+association -> update of matched tracks -> lifecycle (births, report, deaths). `update` returns
+only confirmed tracks, final at once. `finish` applies the lifecycle's offline post-processing
+(backfilled tentative frames, short-track removal, gap interpolation) to the whole run, and is
+exactly what `mifkit run` writes. `mifkit run`, `mifkit track`, ablations and tuning are clients.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, is_dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Union
+
+import numpy as np
+
+from mifkit.config import DetectionParams, Pipeline
+from mifkit.geometry import nms
+from mifkit.plugins import Registry
+from mifkit.scores import ScoreScale, make_score_scale
+from mifkit.stages import KINDS, AssociationInput, Detections, Frame, Matches, SequenceInfo, Stage
+from mifkit.tracks import TrackStore
+
+TIMED = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle")
+ImageInput = Union[np.ndarray, Callable[[], np.ndarray], None]
+_EMPTY_IDX = np.zeros(0, dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class Tracks:
+    """The confirmed tracks of one frame. Arrays are the caller's: the tracker never changes them."""
+
+    frame: int
+    ids: np.ndarray  # (N,) int64
+    boxes: np.ndarray  # (N, 4) float64 x1, y1, x2, y2
+    scores: np.ndarray  # (N,) float64 raw score of the matched detection
+    det_index: np.ndarray  # (N,) intp row of the update's input each track came from; -1: predicted box
+
+    def __len__(self) -> int:
+        return self.ids.shape[0]
+
+    def rows(self) -> np.ndarray:
+        """(N, 7) frame, id, x1, y1, x2, y2, score: the MOTChallenge row form."""
+        out = np.empty((len(self), 7))
+        out[:, 0] = self.frame
+        out[:, 1] = self.ids
+        out[:, 2:6] = self.boxes
+        out[:, 6] = self.scores
+        return out
+
+
+@dataclass
+class FrameTimings:
+    """Seconds spent per stage kind over all frames so far, and in the whole `update` calls."""
+
+    frames: int = 0
+    loop_seconds: float = 0.0
+    stage_seconds: dict[str, float] = field(default_factory=lambda: dict.fromkeys(TIMED, 0.0))
+
+
+def build_stages(pipeline: Pipeline, registry: Registry, seq: SequenceInfo) -> dict[str, Stage]:
+    """One fresh instance of each of the pipeline's stages, for one sequence or stream."""
+    stages = {}
+    for kind in KINDS:
+        spec = pipeline.stages[kind]
+        cls = registry.get(kind, spec.name).cls  # type: ignore[union-attr]
+        stages[kind] = cls(spec.params, seq)
+    return stages
+
+
+def stage_params_record(params) -> dict:
+    """A stage's parameters as a plain dict (e.g. for the camera-motion cache's source record)."""
+    return asdict(params) if is_dataclass(params) else {}
+
+
+class DetectionFilter:
+    """The pipeline's `detections:` block applied to one frame: score scale, thresholds, NMS."""
+
+    def __init__(self, params: DetectionParams, scale: ScoreScale) -> None:
+        self.params = params
+        self.scale = scale
+
+    def __call__(self, boxes: np.ndarray, scores: np.ndarray) -> tuple[Detections, np.ndarray, np.ndarray | None]:
+        """(kept detections with normalised scores, their raw scores, their input rows or None for all)."""
+        p = self.params
+        norm = self.scale.normalize(scores)
+        keep = None
+        if p.min_score is not None:
+            keep = norm >= p.min_score
+        if p.min_height > 0:
+            tall = (boxes[:, 3] - boxes[:, 1]) >= p.min_height
+            keep = tall if keep is None else keep & tall
+        rows = None  # None: every input row, in order (the common case costs nothing)
+        if keep is not None and not keep.all():
+            rows = keep.nonzero()[0]
+            boxes, norm, scores = boxes[rows], norm[rows], scores[rows]
+        if p.nms_iou is not None and len(scores):
+            kept = nms(boxes, norm, p.nms_iou)
+            rows = kept if rows is None else rows[kept]
+            boxes, norm, scores = boxes[kept], norm[kept], scores[kept]
+        return Detections(boxes, norm), scores, rows
+
+
+def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
+    b = np.asarray(boxes, dtype=np.float64)
+    s = np.asarray(scores, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 4:
+        if b.size == 0 and s.size == 0:
+            return np.zeros((0, 4)), np.zeros(0)
+        raise ValueError(f"boxes_xyxy: expected shape (N, 4) of x1, y1, x2, y2, got {b.shape}")
+    if s.shape != (b.shape[0],):
+        raise ValueError(f"scores: expected shape ({b.shape[0]},) to match boxes_xyxy, got {s.shape}")
+    size = b[:, 2:] - b[:, :2]  # finite and >= 0 only when every coordinate is finite and ordered
+    if not (np.isfinite(size).all() and (size >= 0).all() and np.isfinite(s).all()):
+        if not np.isfinite(b).all():
+            raise ValueError("boxes_xyxy: NaN or infinite coordinate")
+        if not np.isfinite(s).all():
+            raise ValueError("scores: NaN or infinite score")
+        raise ValueError("boxes_xyxy: x2 < x1 or y2 < y1 (expected x1, y1, x2, y2, not x, y, w, h)")
+    return b, s
+
+
+class Tracker:
+    """An online multi-object tracker built from a pipeline: `update` per frame, `finish` at the end.
+
+    `pipeline`: a shipped pipeline's name (`"mift"`, `"mi"`, `"kalman"`, ...), a YAML path, or a
+    resolved `Pipeline`. `frame_size` (w, h) in pixels and `fps` describe the stream; `overrides`
+    are `--set`-style `key=value` strings. `score_scale` overrides the pipeline's
+    `detections.score_scale` (e.g. the scale a file source knows for its detector). Instances are
+    independent: ids count from 1 per instance.
+    """
+
+    def __init__(self, pipeline: str | Path | Pipeline, *, frame_size: tuple[int, int], fps: float | None = None,
+                 overrides: Iterable[str] = (), name: str = "stream", score_scale: str | None = None,
+                 registry: Registry | None = None, image_dir: Path | None = None) -> None:
+        if registry is None:
+            from mifkit.plugins import build_registry
+
+            registry = build_registry()
+        if not isinstance(pipeline, Pipeline):
+            from mifkit.config import resolve_pipeline
+
+            pipeline = resolve_pipeline(pipeline, registry, list(overrides))
+        elif list(overrides):
+            raise ValueError("overrides: pass a pipeline name or path to apply overrides, not a resolved Pipeline")
+        width, height = (int(v) for v in frame_size)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"frame_size: expected positive (width, height), got {frame_size}")
+        if fps is not None and not (np.isfinite(fps) and fps > 0):
+            raise ValueError(f"fps: expected a positive number, got {fps}")
+        self.pipeline = pipeline
+        self.registry = registry
+        self.score_scale_name = score_scale or pipeline.detections.score_scale
+        self.sequence = SequenceInfo(name=name, frame_rate=float(fps or 30.0), length=0, width=width,
+                                     height=height, image_dir=image_dir)
+        self.reset()
+
+    # ------------------------------------------------------------------ public API
+
+    def reset(self) -> None:
+        """Forget every track and start a new stream: fresh stages, ids from 1 again."""
+        self.stages = build_stages(self.pipeline, self.registry, self.sequence)
+        s = self.stages
+        self._camera, self._motion, self._blocking, self._reid = s["camera"], s["motion"], s["blocking"], s["reid"]
+        self._appearance, self._association, self._lifecycle = s["appearance"], s["association"], s["lifecycle"]
+        self.uses_camera_motion = bool(getattr(self._motion, "uses_camera_motion", False))
+        self._dof = getattr(self._motion, "distance_dof", 4)
+        self._use_reid = self._reid.active
+        self._use_det_boxes = self._lifecycle.output_boxes() == "detection"
+        det = self.pipeline.detections
+        self._filter = DetectionFilter(det, make_score_scale(self.score_scale_name, det.score_anchors))
+        self._store = TrackStore(("motion", "appearance"))
+        self._rows: list[np.ndarray] = []
+        self._frame = 0
+        self._identity_warps = 0
+        self._finished = False
+        self.last_camera_warp: np.ndarray | None = None
+        self.timings = FrameTimings()
+
+    @property
+    def frame_index(self) -> int:
+        """1-based index of the last frame given to `update` (0 before the first)."""
+        return self._frame
+
+    def update(self, boxes_xyxy, scores, *, image: ImageInput = None,
+               camera_warp: np.ndarray | None = None) -> Tracks:
+        """Track one frame. `boxes_xyxy` (N, 4) and `scores` (N,) are the frame's detections (raw
+        scores, any scale); `image` the BGR frame (or a zero-argument callable returning it,
+        decoded only if a stage needs it); `camera_warp` the 2x3 previous -> current warp, else
+        the camera stage estimates it from `image`. Returns the confirmed tracks of this frame."""
+        if self._finished:
+            raise RuntimeError("finish() was called: call reset() to track a new stream")
+        boxes, raw = _as_boxes(boxes_xyxy, scores)
+        if camera_warp is not None:
+            camera_warp = np.asarray(camera_warp, dtype=np.float64)
+            if camera_warp.shape != (2, 3) or not np.isfinite(camera_warp).all():
+                raise ValueError(f"camera_warp: expected a finite (2, 3) matrix, got shape {camera_warp.shape}")
+        clock = time.perf_counter
+        start = clock()
+        timers = self.timings.stage_seconds
+        self._frame += 1
+        f = self._frame
+        dets, raw, input_rows = self._filter(boxes, raw)
+        frame = Frame(f, self.sequence, _loader(image))
+        store = self._store
+        mstate, astate = store.columns["motion"], store.columns["appearance"]
+        motion, lifecycle, appearance = self._motion, self._lifecycle, self._appearance
+        use_reid = self._use_reid
+        n_tracks = len(store)
+
+        t0 = clock()
+        if self.uses_camera_motion:
+            frame.camera_warp = self._warp(frame, dets, camera_warp)
+        t1 = clock()
+        timers["camera"] += t1 - t0
+        if n_tracks:
+            motion.predict(mstate, frame)
+            store.core["age"] += 1
+            store.core["time_since_update"] += 1
+        pred = motion.boxes(mstate) if n_tracks else np.zeros((0, 4))
+        t2 = clock()
+        timers["motion"] += t2 - t1
+
+        n_dets = len(dets)
+        emb = None
+        if use_reid and n_dets:
+            emb = self._reid.embed(frame, dets)
+        t3 = clock()
+        timers["reid"] += t3 - t2
+
+        if n_tracks and n_dets:
+            cands = self._blocking.candidates(pred, dets, frame)
+            t4 = clock()
+            timers["blocking"] += t4 - t3
+            md = motion.distance(mstate, cands, dets) if len(cands) else np.zeros(0)
+            t5 = clock()
+            timers["motion"] += t5 - t4
+            ad = appearance.distance(astate, cands, emb, dets, frame) if (use_reid and len(cands)) else None
+            t6 = clock()
+            timers["appearance"] += t6 - t5
+            matches = self._association.associate(AssociationInput(
+                f, store.view(), pred, dets, cands, md, self._dof, ad))
+            t7 = clock()
+            timers["association"] += t7 - t6
+        else:
+            matches = Matches(_EMPTY_IDX, _EMPTY_IDX)
+            t7 = clock()
+
+        m_rows, m_dets = matches.track_idx, matches.det_idx
+        if len(m_rows):
+            motion.update(mstate, m_rows, dets.boxes[m_dets], frame)
+            store.core["hits"][m_rows] += 1
+            store.core["time_since_update"][m_rows] = 0
+        t8 = clock()
+        timers["motion"] += t8 - t7
+        if use_reid and len(m_rows):
+            appearance.update(astate, m_rows, emb, m_dets, dets, frame)
+        t9 = clock()
+        timers["appearance"] += t9 - t8
+
+        if n_dets:  # births
+            unmatched = np.ones(n_dets, dtype=bool)
+            unmatched[m_dets] = False
+            new = lifecycle.spawn(dets, unmatched.nonzero()[0], frame)
+            if len(new):
+                t10 = clock()
+                cols = {"motion": motion.init_state(dets.boxes[new], frame)}
+                t11 = clock()
+                timers["motion"] += t11 - t10
+                if use_reid:
+                    cols["appearance"] = appearance.init_state(emb, new, dets, frame)
+                timers["appearance"] += clock() - t11
+                n_before = len(store)
+                store.add(len(new), f, cols)
+                m_rows = np.concatenate([m_rows, np.arange(n_before, len(store))])
+                m_dets = np.concatenate([m_dets, new])
+        t12 = clock()
+
+        tracks = self._report(frame, dets, raw, input_rows, m_rows, m_dets)
+        timers["lifecycle"] += clock() - t12
+        self.timings.frames += 1
+        self.timings.loop_seconds += clock() - start
+        return tracks
+
+    def finish(self) -> np.ndarray:
+        """(R, 7) frame, id, x1, y1, x2, y2, score of the whole stream after the lifecycle's offline
+        post-processing: exactly what `mifkit run` writes. Ends the stream (see `reset`)."""
+        self._finished = True
+        rows = np.concatenate(self._rows) if self._rows else np.zeros((0, 7))
+        return self._lifecycle.finalize(rows)
+
+    def stats(self) -> dict[str, float | int]:
+        """Counters of the stages (e.g. ECC non-convergences) and of the tracker itself."""
+        out: dict[str, float | int] = {}
+        if self._identity_warps:
+            out["camera.identity_warps"] = self._identity_warps
+        for k, v in self._filter.scale.stats().items():
+            out[f"detections.{k}"] = v
+        for kind, stage in self.stages.items():
+            for k, v in stage.stats().items():
+                out[f"{kind}.{k}"] = v
+        return out
+
+    # ------------------------------------------------------------------ internals
+
+    def _warp(self, frame: Frame, dets: Detections, given: np.ndarray | None) -> np.ndarray:
+        if given is not None:
+            warp = given
+        elif self._camera.active:
+            from mifkit.camera.files import quantize_warp
+
+            # Estimated warps are kept at camera-motion-file precision, so a run that caches them
+            # and a rerun that reads the cache give the same bytes.
+            warp = quantize_warp(self._camera.estimate(frame, dets))  # type: ignore[attr-defined]
+        else:
+            self._identity_warps += 1  # no camera information at all: a static camera is assumed
+            warp = np.eye(2, 3)
+        self.last_camera_warp = warp
+        return warp
+
+    def _report(self, frame: Frame, dets: Detections, raw: np.ndarray, input_rows: np.ndarray | None,
+                m_rows: np.ndarray, m_dets: np.ndarray) -> Tracks:
+        """Rows of this frame for the offline result, the confirmed ones for the caller; deaths."""
+        store = self._store
+        f = frame.index
+        if not len(store):
+            return _no_tracks(f)
+        view = store.view()
+        lifecycle = self._lifecycle
+        rep_rows = lifecycle.report(view, frame).nonzero()[0]
+        tracks = _no_tracks(f)
+        if len(rep_rows):
+            det_of = np.full(len(store), -1, dtype=np.intp)
+            det_of[m_rows] = m_dets
+            if self._use_det_boxes:
+                rep_rows = rep_rows[det_of[rep_rows] >= 0]
+                boxes = dets.boxes[det_of[rep_rows]]
+            else:
+                boxes = self._motion.boxes(store.columns["motion"])[rep_rows]
+            rep_det = det_of[rep_rows]
+            scores = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
+            block = np.empty((len(rep_rows), 7))
+            block[:, 0] = f
+            block[:, 1] = view.ids[rep_rows]
+            block[:, 2:6] = boxes
+            block[:, 6] = scores
+            self._rows.append(block)
+            confirmed = lifecycle.confirmed(view, frame)[rep_rows]
+            if confirmed.any():
+                sel = confirmed.nonzero()[0]
+                origin = rep_det[sel]
+                if input_rows is not None:
+                    origin = np.where(origin >= 0, input_rows[origin], -1)
+                tracks = Tracks(f, block[sel, 1].astype(np.int64), block[sel, 2:6].copy(), block[sel, 6].copy(),
+                                origin.astype(np.intp))
+        store.keep(lifecycle.keep(view, frame))
+        return tracks
+
+
+def _no_tracks(frame: int) -> Tracks:
+    return Tracks(frame, np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.intp))
+
+
+def _loader(image: ImageInput) -> Callable[[int], np.ndarray] | None:
+    if image is None:
+        return None
+    if callable(image):
+        return lambda _index: image()  # type: ignore[misc, operator]
+    if not isinstance(image, np.ndarray) or image.ndim != 3 or image.dtype != np.uint8:
+        raise ValueError("image: expected an (H, W, 3) uint8 BGR array or a callable returning one")
+    return lambda _index: image  # type: ignore[return-value]

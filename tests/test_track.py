@@ -1,0 +1,129 @@
+"""`mifkit track` on an mp4 made from real frames: every detection format, hog, onnx; eval scores each."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from mifkit.io.mot import read_detections, read_seqinfo
+from tests.helpers import ROOT, TUD_CAMPUS
+
+SHARED_STADTMITTE = ROOT.parent / "shared" / "data" / "frames" / "TUD-Stadtmitte"
+
+
+def sequence() -> Path:
+    """TUD-Stadtmitte when ../shared is beside the repo, else the bundled TUD-Campus."""
+    return SHARED_STADTMITTE if SHARED_STADTMITTE.exists() else TUD_CAMPUS
+
+
+def make_video(seq_dir: Path, path: Path, n_frames: int | None = None) -> Path:
+    files = sorted((seq_dir / "img1").glob("*.jpg"))[:n_frames]
+    first = cv2.imread(str(files[0]))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 25, (first.shape[1], first.shape[0]))
+    for f in files:
+        writer.write(cv2.imread(str(f)))
+    writer.release()
+    return path
+
+
+def write_formats(seq_dir: Path, folder: Path) -> dict[str, Path]:
+    """The sequence's det.txt as MOT, CSV (columns shuffled, with a class column) and JSON lines."""
+    seq = read_seqinfo(seq_dir)
+    table = read_detections(seq_dir / "det" / "det.txt", seq)
+    folder.mkdir()
+    mot = folder / "det.txt"
+    mot.write_bytes((seq_dir / "det" / "det.txt").read_bytes())
+    csv = folder / "dets.csv"
+    lines = ["score,frame,x1,y1,x2,y2,class"] + [
+        f"{s!r},{f},{b[0]!r},{b[1]!r},{b[2]!r},{b[3]!r},person"
+        for f, b, s in zip(table.frames.tolist(), table.boxes.tolist(), table.scores.tolist())]
+    csv.write_text("\n".join(lines) + "\n")
+    jsonl = folder / "dets.jsonl"
+    jsonl.write_text("".join(json.dumps({"frame": f, "box": b, "score": s}) + "\n"
+                             for f, b, s in zip(table.frames.tolist(), table.boxes.tolist(), table.scores.tolist())))
+    return {"mot": mot, "csv": csv, "jsonl": jsonl}
+
+
+def scored(cli, out: Path, seq_dir: Path, name: str) -> float:
+    code, stdout, stderr = cli("eval", out, "--gt", seq_dir, "--json", out.parent / f"{out.name}.json")
+    assert code == 0, stderr
+    figures = json.loads((out.parent / f"{out.name}.json").read_text())
+    return figures[name]["HOTA"]
+
+
+def test_track_an_mp4_with_detections_in_every_format(cli, tmp_path):
+    seq_dir = sequence()
+    name = read_seqinfo(seq_dir).name
+    video = make_video(seq_dir, tmp_path / f"{name}.mp4")
+    results = {}
+    for fmt, path in write_formats(seq_dir, tmp_path / "dets").items():
+        out = tmp_path / f"out_{fmt}"
+        code, stdout, stderr = cli("track", video, "--detections", path, "--pipeline", "mi", "--out", out, "--quiet")
+        assert code == 0, stderr
+        assert (out / f"{name}.txt").is_file() and (out / f"{name}.jsonl").is_file()
+        results[fmt] = (out / f"{name}.txt").read_bytes()
+        online = [json.loads(line) for line in (out / f"{name}.jsonl").read_text().splitlines()]
+        assert [o["frame"] for o in online] == list(range(1, len(online) + 1))
+        assert sum(len(o["tracks"]) for o in online) > 50
+    # the three formats hold the same detections, so the tracking is byte-identical
+    assert results["mot"] == results["csv"] == results["jsonl"]
+    assert scored(cli, tmp_path / "out_mot", seq_dir, name) > 20.0
+
+
+def test_track_with_hog_out_of_the_box(cli, tmp_path):
+    seq_dir = sequence()
+    name = read_seqinfo(seq_dir).name
+    video = make_video(seq_dir, tmp_path / f"{name}.mp4", 12)
+    out = tmp_path / "hog"
+    # a coarser pyramid keeps the numpy HOG quick; min_length 1 keeps tracks of a 12-frame clip
+    code, stdout, stderr = cli("track", video, "--detector", "hog", "--detector-set", "scale=1.2",
+                               "--pipeline", "kalman", "--set", "lifecycle.params.min_length=1",
+                               "--out", out, "--quiet")
+    assert code == 0, stderr
+    rows = np.loadtxt(out / f"{name}.txt", delimiter=",", ndmin=2)
+    assert len(rows) > 5 and rows[:, 0].max() <= 12
+    assert scored(cli, out, seq_dir, name) >= 0.0
+
+
+def test_track_with_an_onnx_model_exported_here(cli, tmp_path):
+    pytest.importorskip("onnxruntime")
+    from tests.test_detector_onnx import BrightBox, export
+
+    seq_dir = sequence()
+    name = read_seqinfo(seq_dir).name
+    video = make_video(seq_dir, tmp_path / f"{name}.mp4", 20)
+    model = export(BrightBox("yolov8", 0.6), tmp_path / "bright.onnx")
+    out = tmp_path / "onnx"
+    code, stdout, stderr = cli("track", video, "--detector", "onnx", "--detector-set", f"model={model}",
+                               "--pipeline", "kalman", "--set", "lifecycle.params.min_length=1",
+                               "--out", out, "--quiet")
+    assert code == 0, stderr
+    assert "detections.rank_calibrated: 0" in stdout or "rank_calibrated" not in stdout
+    rows = np.loadtxt(out / f"{name}.txt", delimiter=",", ndmin=2)
+    assert len(rows) > 0
+    assert scored(cli, out, seq_dir, name) >= 0.0
+
+
+def test_track_bad_inputs_exit_2_with_one_line(cli, tmp_path):
+    seq_dir = TUD_CAMPUS
+    video = make_video(seq_dir, tmp_path / "clip.mp4", 10)
+    broken = tmp_path / "broken.mp4"
+    broken.write_bytes(b"\x00\x00\x00\x18ftypmp42 not really a video")
+    code, _, err = cli("track", broken, "--detections", seq_dir / "det" / "det.txt", "--out", tmp_path / "o")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "broken.mp4" in err
+    # frames beyond the video: TUD-Campus has 71 frames of detections, the clip 10
+    code, _, err = cli("track", video, "--detections", seq_dir / "det" / "det.txt", "--out", tmp_path / "o")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "det.txt" in err and "only 10 frames" in err
+    # boxes that are not 4 columns
+    bad = tmp_path / "bad.csv"
+    bad.write_text("frame,x1,y1,x2,y2,score\n1,10,10,50\n")
+    code, _, err = cli("track", video, "--detections", bad, "--out", tmp_path / "o")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "bad.csv:2" in err
+    code, _, err = cli("track", video, "--detector", "hgo", "--out", tmp_path / "o")
+    assert code == 2 and "did you mean 'hog'" in err
+    assert not (tmp_path / "o").exists()  # nothing written on refusal
