@@ -34,6 +34,19 @@ class MifkitError(Exception):
 MAX_TEXT_FILE_BYTES = 256 * 1024 * 1024
 
 
+def _read_bounded(handle, max_bytes: int) -> bytes:
+    """At most max_bytes + 1 bytes, read in chunks: read(n) would reserve n bytes up front."""
+    chunks: list[bytes] = []
+    size = 0
+    while size <= max_bytes:
+        chunk = handle.read(min(1 << 20, max_bytes + 1 - size))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        size += len(chunk)
+    return b"".join(chunks)
+
+
 def read_text_file(path: str | Path, what: str, encoding: str = "utf-8", *,
                    max_bytes: int = MAX_TEXT_FILE_BYTES) -> str:
     """The text of a user's file, or a MifkitError naming the file and what it was expected to be.
@@ -41,9 +54,10 @@ def read_text_file(path: str | Path, what: str, encoding: str = "utf-8", *,
     At most `max_bytes` are read (a device or a growing file cannot exhaust memory)."""
     try:
         with open(path, "rb") as handle:
-            if stat.S_ISCHR(os.fstat(handle.fileno()).st_mode) or stat.S_ISBLK(os.fstat(handle.fileno()).st_mode):
+            mode = os.fstat(handle.fileno()).st_mode
+            if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
                 raise MifkitError(f"{what} is a device, not a file", file=path)
-            data = handle.read(max_bytes + 1)
+            data = _read_bounded(handle, max_bytes)
     except FileNotFoundError:
         raise MifkitError(f"{what} not found", file=path) from None
     except OSError as err:
