@@ -1,0 +1,1 @@
+"""Adapters between `mifkit.Tracker` and other libraries' detection types (optional extras)."""
