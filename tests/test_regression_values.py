@@ -40,6 +40,6 @@ def test_output_matches_the_recorded_values(name, workdir):
     new = run_case(old, workdir, workdir / "out" / name.replace("/", "__"))
     for key in SCORE_KEYS:
         assert new[key] == pytest.approx(old[key], abs=1e-6), \
-            f"{name}: " + "; ".join(describe_changes({name: old}, {name: {**old, **new}})) + f" ({HINT})"
+            "; ".join(describe_changes({name: old}, {name: {**old, **new}})) + f" ({HINT})"
     assert (new["sha256"], new["rows"]) == (old["sha256"], old["rows"]), \
-        f"{name}: " + "; ".join(describe_changes({name: old}, {name: {**old, **new}})) + f" ({HINT})"
+        "; ".join(describe_changes({name: old}, {name: {**old, **new}})) + f" ({HINT})"
