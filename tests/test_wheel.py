@@ -142,6 +142,25 @@ def test_installed_cli_runs_shipped_pipelines_by_name_and_evaluates(installed, t
     assert not (tmp_path / "never").exists()
 
 
+def test_installed_cli_tracks_a_video_with_the_packaged_hog_detector(installed, tmp_path):
+    _, python, site, bin_dir, work = installed
+    import cv2
+
+    frames = sorted((ROOT / "examples" / "data" / "TUD-Campus" / "img1").glob("*.jpg"))[:6]
+    video = tmp_path / "clip.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 25, (640, 480))
+    for f in frames:
+        writer.write(cv2.imread(str(f)))
+    writer.release()
+    ran = run_in([bin_dir / "mifkit", "track", video, "--detector", "hog", "--detector-set", "scale=1.3",
+                  "--pipeline", "kalman", "--set", "lifecycle.params.min_length=1", "--out", tmp_path / "out",
+                  "--quiet"], work)
+    assert ran.returncode == 0, ran.stderr
+    assert ran.stdout.startswith("kalman: clip, 6 frame(s)")
+    assert (tmp_path / "out" / "clip.txt").is_file() and (tmp_path / "out" / "clip.jsonl").is_file()
+    assert len((tmp_path / "out" / "clip.jsonl").read_text().splitlines()) == 6
+
+
 def test_installed_mift_loads_the_packaged_reid_weights_and_ablation_rows_resolve(installed, tmp_path):
     _, python, site, bin_dir, work = installed
     clip = make_tud_clip(tmp_path / "tud", n_frames=20)
