@@ -26,7 +26,8 @@ class MifkitError(Exception):
         if self.file:
             where = self.file if self.line is None else f"{self.file}:{self.line}"
         parts = [p for p in (where, self.key) if p]
-        return ": ".join(parts + [self.message])
+        # One line always: a newline inside a user's key or value is shown escaped, never printed.
+        return ": ".join(parts + [self.message]).replace("\r", "\\r").replace("\n", "\\n")
 
 
 # The largest user text file read (det/gt/result rows, camera-motion files, pipelines): MOT20's

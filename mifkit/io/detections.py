@@ -189,6 +189,8 @@ def _read_jsonl(path: Path, text: str) -> DetectionFile:
             hint = " (a JSON array or pretty-printed JSON? expected one object per line)" if lineno == 1 else ""
             raise MifkitError(f"not valid JSON: {err.msg} at column {err.colno}{hint}", file=path,
                               line=lineno) from None
+        except RecursionError:  # found by tests/test_fuzz_parsers.py: "[[[[..." thousands deep
+            raise MifkitError("not valid JSON: nested too deeply", file=path, line=lineno) from None
         if not isinstance(obj, dict):
             raise MifkitError(f"expected a JSON object per line, got {type(obj).__name__}", file=path, line=lineno)
         frame = _json_frame(obj, path, lineno)
