@@ -16,6 +16,12 @@ PIPELINE_CASES = [
     ("unknown_stage.yaml", ["unknown_stage.yaml:3", "motion.use", "kalmann", "did you mean 'kalman'"]),
     ("unknown_param.yaml", ["unknown_param.yaml:6", "motion.params.dtt", "did you mean 'dt'", "alpha"]),
     ("wrong_type.yaml", ["wrong_type.yaml:6", "association.params.min_iou", "expected a number", "'high'"]),
+    ("billion_laughs.yaml", ["billion_laughs.yaml:", "YAML expands to more than 100000 nodes"]),
+    ("control_char.yaml", ["control_char.yaml:1", "control character '\\x07'"]),
+    ("deep_nesting.yaml", ["deep_nesting.yaml:3", "nested deeper than 64 levels"]),
+    ("python_key.yaml", ["python_key.yaml:2", "invalid YAML key", "python/object/apply:os.system"]),
+    ("extends_system_file.yaml", ["extends_system_file.yaml:1", "extends", "expected a .yaml or .yml"]),
+    ("extends_too_long.yaml", ["extends_too_long.yaml:1", "extends", "at most 1024 bytes"]),
 ]
 
 SEQUENCE_CASES = [
@@ -25,6 +31,19 @@ SEQUENCE_CASES = [
     ("det_nan", ["det.txt:6", "NaN"]),
     ("missing_seqinfo", ["seqinfo.ini", "missing"]),
     ("empty_sequence", ["det.txt:1", "no detections"]),
+    ("name_traversal", ["seqinfo.ini: name", "unsafe sequence name '../../escaped'", "path separator"]),
+    ("name_absolute", ["seqinfo.ini: name", "unsafe sequence name '/tmp/escaped'"]),
+    ("name_into_input", ["seqinfo.ini: name", "unsafe sequence name 'det/det'"]),
+    ("seq_length_huge", ["seqinfo.ini: seqLength", "1000000000 is larger than the limit"]),
+    ("seq_length_fraction", ["seqinfo.ini: seqLength", "expected a whole number, got '600.7'"]),
+    ("image_side_huge", ["seqinfo.ini: imWidth", "larger than the limit 16384"]),
+    ("seqinfo_latin1", ["seqinfo.ini:2", "not UTF-8"]),
+    ("det_huge_score", ["det.txt:6", "score beyond"]),
+    ("det_huge_coordinate", ["det.txt:6", "box coordinate beyond"]),
+    ("image_size_mismatch", ["000001.jpg", "image is 64x48, but seqinfo.ini says imWidth=640 imHeight=480"]),
+    ("duplicate_names", ["seqinfo.ini: name", "'same-name' is used by two folders", "duplicate_names/a",
+                         "duplicate_names/b"]),
+    ("bad_third_sequence", ["s3/det/det.txt:6", "expected a number", "'abc'"]),
 ]
 
 
@@ -45,7 +64,8 @@ def test_bad_sequence(cli, tmp_path, name, expected):
     assert err.count("\n") == 1
     for fragment in expected:
         assert fragment in err
-    assert not list((tmp_path / "out").glob("*.txt")) if (tmp_path / "out").exists() else True
+    # nothing written: not a result of an earlier sequence, not the output folder itself
+    assert not (tmp_path / "out").exists()
 
 
 def test_show_names_file_and_line_for_bad_override(cli):

@@ -119,6 +119,17 @@ def check_sequence_names(seq_dirs: list[Path]) -> list[SequenceInfo]:
     return infos
 
 
+def preflight_sequences(seq_dirs: list[Path]) -> list[SequenceInfo]:
+    """Every input of a run checked before the first result is written: seqinfo.ini of each sequence
+    (names unique), the first image's size against imWidth x imHeight, and every det/det.txt. A bad
+    file in the third sequence is then found before two results exist, not after."""
+    infos = check_sequence_names(seq_dirs)
+    for seq_dir, info in zip(seq_dirs, infos):
+        check_image_size(info)
+        read_detections(Path(seq_dir) / "det" / "det.txt", info)
+    return infos
+
+
 def first_image_path(seq: SequenceInfo) -> Path | None:
     """The image of frame 1 (the runner's name for it), or the first image file in sorted order."""
     if seq.image_dir is None:

@@ -1,0 +1,3 @@
+name: bellhere
+motion: {use: kalman}
+association: {use: iou}

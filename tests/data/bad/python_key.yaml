@@ -1,0 +1,3 @@
+motion: {use: kalman}
+? !!python/object/apply:os.system [echo hi]
+: 1
