@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
@@ -225,6 +225,7 @@ def pipeline_texts(draw):
 
 
 @FUZZ
+@example(text="? '\n\n  '\n: null\n")  # found: a newline in a key made a two-line message
 @given(text=st.one_of(pipeline_texts(), st.text(max_size=120)))
 def test_fuzz_pipeline_yaml(workdir, registry, text):
     from mifkit.config import resolve_pipeline
@@ -323,7 +324,9 @@ def jsonl_texts(draw):
 
 
 @FUZZ
-@given(content=st.one_of(row_files(), csv_texts(), jsonl_texts(), RAW_BYTES, st.just("[" * 100_000).map(lambda deep: deep)),
+@example(content=b",", suffix=".txt", fmt="auto")  # found by the long profile: no header, UnboundLocalError
+@example(content="[" * 100_000, suffix=".jsonl", fmt="auto")  # found: RecursionError in json.loads
+@given(content=st.one_of(row_files(), csv_texts(), jsonl_texts(), RAW_BYTES),
        suffix=st.sampled_from([".txt", ".csv", ".jsonl", ".json", ".dat"]),
        fmt=st.sampled_from(["auto", "mot", "csv", "jsonl", "xml"]))
 def test_fuzz_detection_formats(workdir, content, suffix, fmt):

@@ -102,6 +102,7 @@ def _read_csv(path: Path, text: str) -> DetectionFile:
     scores: list[str] = []
     lines: list[int] = []
     classes: list[str] = []
+    class_col: int | None = None
     for cells in rows:
         if not cells or all(not c.strip() for c in cells):
             continue
@@ -132,6 +133,8 @@ def _read_csv(path: Path, text: str) -> DetectionFile:
         if class_col is not None:
             classes.append(cells[class_col])
         lines.append(lineno)
+    if header is None:  # found by tests/test_fuzz_parsers.py: a file of empty cells (",")
+        raise MifkitError(f"no header line: expected {','.join(CSV_REQUIRED)}[,class]", file=path, line=1)
     line_arr = np.asarray(lines, dtype=np.int64)
     frame_arr = _numbers(frames, line_arr, path, "frame")
     box_arr = _numbers(boxes, line_arr, path, "box coordinate").reshape(-1, 4)
