@@ -104,7 +104,11 @@ def cmd_run(args) -> int:
         raise MifkitError("camera-motion folder not found", file=args.camera_motion, key="--camera-motion")
     options = RunOptions(camera_motion_dir=Path(args.camera_motion) if args.camera_motion else None,
                          progress=not args.quiet)
-    results = run(pipeline, registry, Path(args.data), Path(args.out), options, jobs=args.jobs, overrides=args.set)
+    from mifkit.executors import make_executor
+
+    executor = make_executor(args.executor, jobs=args.jobs, ray_address=args.ray_address)
+    results = run(pipeline, registry, Path(args.data), Path(args.out), options, jobs=args.jobs, overrides=args.set,
+                  executor=executor)
     from mifkit.report import write_run_record
 
     write_run_record(Path(args.out), show_text(pipeline, args.pipeline, args.set), results)
@@ -152,6 +156,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a pipeline key, e.g. motion.params.alpha=1.3 (repeatable)")
     p.add_argument("--jobs", type=positive_int, default=1, help="sequences tracked in parallel")
+    from mifkit.executors import add_executor_options
+
+    add_executor_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--render", metavar="DIR", help="after the run, draw each result on its frames: DIR/<sequence>.mp4")
     p.set_defaults(func=cmd_run)
@@ -182,10 +189,11 @@ def _optional_commands(sub, argv: list[str]) -> None:
 
     `mifkit reid ...` needs torch to declare its options; every other command must not pay for
     importing it, so the reid parser is built in full only when `reid` is the command."""
-    from mifkit import ablate, track
+    from mifkit import ablate, track, tune
 
     track.register(sub)
     ablate.register(sub)
+    tune.register(sub)
     from mifkit import render, report
 
     render.register(sub)

@@ -85,7 +85,7 @@ class RayExecutor:
             try:
                 yield self._ray.get(ref)
             except self._ray.exceptions.RayTaskError as err:
-                cause = err.as_instanceof_cause() if hasattr(err, "as_instanceof_cause") else err
+                cause = getattr(err, "cause", None)
                 if isinstance(cause, MifkitError):  # a user error inside a task: the same one line
                     raise MifkitError(cause.message, file=cause.file, line=cause.line, key=cause.key) from None
                 raise

@@ -8,7 +8,6 @@ detections (and, lazily, its image and any cached camera warp) to `Tracker.updat
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -182,8 +181,11 @@ def _worker(args) -> SequenceResult:
 
 
 def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, options: RunOptions, *,
-        jobs: int = 1, overrides: list[str] | None = None) -> list[SequenceResult]:
-    """Track every sequence under `data`, writing OUT/<sequence>.txt; returns per-sequence results."""
+        jobs: int = 1, overrides: list[str] | None = None, executor=None) -> list[SequenceResult]:
+    """Track every sequence under `data`, writing OUT/<sequence>.txt; returns per-sequence results.
+
+    `executor` (`mifkit.executors`: local or Ray) tracks one sequence per task; results come back
+    in sequence order and are written here, so they do not depend on the executor."""
     seq_dirs = find_sequences(data)
     total = 0
     for seq_dir in seq_dirs:  # every input checked before any tracking work or result file
@@ -197,15 +199,18 @@ def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, optio
 
         bar = tqdm(total=total, unit="frame", desc=pipeline.name, leave=False, disable=None)
     try:
-        if jobs > 1 and len(seq_dirs) > 1 and pipeline.source is not None:
+        remote = executor is not None and executor.remote
+        if (remote or (jobs > 1 and len(seq_dirs) > 1)) and pipeline.source is not None:
+            from mifkit.executors import LocalExecutor
+
             allow = os.environ.get("MIFKIT_PLUGINS")
             tasks = [(s, pipeline.source, list(overrides or []), options, allow) for s in seq_dirs]
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                for seq_dir, result in zip(seq_dirs, pool.map(_worker, tasks)):
-                    write_results(safe_output_path(out_dir, result.name, ".txt"), result.rows)
-                    results.append(result)
-                    if bar is not None:
-                        bar.update(result.frames)
+            pool = executor if remote else LocalExecutor(jobs)
+            for seq_dir, result in zip(seq_dirs, pool.map(_worker, tasks)):
+                write_results(safe_output_path(out_dir, result.name, ".txt"), result.rows)
+                results.append(result)
+                if bar is not None:
+                    bar.update(result.frames)
         else:
             for seq_dir in seq_dirs:
                 result = track_sequence(seq_dir, pipeline, registry, options, progress=bar)
