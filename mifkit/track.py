@@ -1,7 +1,8 @@
 """`mifkit track SOURCE`: a video, image folder, camera or stream, with a detector, through a `Tracker`.
 
 Writes OUT/<name>.txt (MOTChallenge rows of `Tracker.finish()`, what `mifkit eval` scores) and
-OUT/<name>.jsonl (the online output, one line per frame: what a live client saw). Ctrl-C stops
+OUT/<name>.jsonl (the online output, one line per frame: what a live client saw, streamed to a
+temporary file and renamed into place at the end, so memory does not grow with a live stream). Ctrl-C stops
 cleanly: what was tracked so far is post-processed and written, and the exit status is 130.
 """
 
@@ -20,7 +21,7 @@ DEFAULT_PIPELINE = "mift"
 
 def build_detector(name: str, settings: list[str], registry, info):
     """The detector stage `name` with `key=value` settings, validated like a pipeline's params."""
-    from mifkit.config import parse_override
+    from mifkit.config import check_stage_params, parse_override
     from mifkit.params import build_params
 
     entry = registry.get("detector", name)
@@ -40,6 +41,7 @@ def build_detector(name: str, settings: list[str], registry, info):
                               key="--detector-set")
         raw[key[0]] = value
     params = build_params(entry.cls.Params, raw, prefix="detector.params")
+    check_stage_params(entry.cls, params, "detector.params")
     return entry.cls(params, info)
 
 
@@ -52,7 +54,7 @@ def _frame_json(tracks) -> str:
 
 def cmd_track(args) -> int:
     from mifkit.config import resolve_pipeline
-    from mifkit.io.atomic import atomic_write_text
+    from mifkit.io.atomic import atomic_stream, atomic_write_text
     from mifkit.io.mot import format_results
     from mifkit.io.paths import check_output_dir, safe_output_path
     from mifkit.plugins import build_registry
@@ -84,26 +86,27 @@ def cmd_track(args) -> int:
 
             bar = tqdm(total=source.total, unit="frame", desc=f"{pipeline.name} {info.name}", leave=False,
                        disable=None)
-        online: list[str] = []
         interrupted = False
         frames = 0
-        try:
-            for index, image in source:
-                if args.max_frames is not None and index > args.max_frames:
-                    break
-                dets = detector.detect(Frame(index, info, lambda _i, im=image: im))
-                online.append(_frame_json(tracker.update(dets.boxes, dets.scores, image=image)))
-                frames = index
+        with atomic_stream(online_path) as online:  # the online output is written as it is produced
+            try:
+                for index, image in source:
+                    if args.max_frames is not None and index > args.max_frames:
+                        break
+                    dets = detector.detect(Frame(index, info, lambda _i, im=image: im))
+                    tracks = tracker.update(dets.boxes, dets.scores, image=image)
+                    online.write(_frame_json(tracks).encode("utf-8") + b"\n")
+                    online.flush()  # a frame's line is readable (tail -f the .part file) once it is tracked
+                    frames = index
+                    if bar is not None:
+                        bar.update(1)
+            except KeyboardInterrupt:
+                interrupted = True
+            finally:
                 if bar is not None:
-                    bar.update(1)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            if bar is not None:
-                bar.close()
-        rows = tracker.finish()
-        atomic_write_text(result_path, format_results(rows))
-        atomic_write_text(online_path, "".join(line + "\n" for line in online))
+                    bar.close()
+            rows = tracker.finish()
+            atomic_write_text(result_path, format_results(rows))
     t = tracker.timings
     fps = t.frames / t.loop_seconds if t.loop_seconds > 0 else 0.0
     print(f"{pipeline.name}: {info.name}, {frames} frame(s), {len(np.unique(rows[:, 1])) if len(rows) else 0} "

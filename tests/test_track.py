@@ -127,3 +127,35 @@ def test_track_bad_inputs_exit_2_with_one_line(cli, tmp_path):
     code, _, err = cli("track", video, "--detector", "hgo", "--out", tmp_path / "o")
     assert code == 2 and "did you mean 'hog'" in err
     assert not (tmp_path / "o").exists()  # nothing written on refusal
+
+
+def test_ctrl_c_stops_cleanly_with_what_was_tracked_written(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    video = make_video(TUD_CAMPUS, tmp_path / "clip.mp4", 40)
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "plugins")]))
+    proc = subprocess.Popen([sys.executable, "-m", "mifkit.cli", "track", str(video), "--detector", "hog",
+                             "--pipeline", "kalman", "--set", "lifecycle.params.min_length=1", "--out", str(out),
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 120
+    written = 0
+    while time.monotonic() < deadline and proc.poll() is None:  # the online output streams to a .part file
+        parts = list(out.glob(".clip.jsonl.*.part")) if out.exists() else []
+        written = len(parts[0].read_bytes().splitlines()) if parts else 0
+        if written >= 3:
+            break
+        time.sleep(0.2)
+    assert written >= 3, "tracking did not start"
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "interrupted after frame" in stderr and "Traceback" not in stderr
+    online = (out / "clip.jsonl").read_text().splitlines()
+    assert 3 <= len(online) < 40
+    assert (out / "clip.txt").is_file()
+    assert not list(out.glob(".*.part"))  # no temporary file left

@@ -15,12 +15,14 @@ A failed write (full disk, read-only file system, a file where a folder should b
 
 from __future__ import annotations
 
+import contextlib
 import errno as errno_codes
 import os
 import re
 import tempfile
 import threading
 from pathlib import Path
+from typing import BinaryIO, Iterator
 
 from mifkit.errors import MifkitError
 
@@ -86,8 +88,11 @@ def _output_error(err: OSError, path: Path) -> OutputError:
     return OutputError(f"cannot write output file: {reason}", file=path, errno=err.errno)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write `data` to a temporary file beside `path`, fsync it, then rename it over `path`."""
+@contextlib.contextmanager
+def atomic_stream(path: str | os.PathLike) -> Iterator[BinaryIO]:
+    """A binary file to write `path` through: a temporary file beside it, fsynced and renamed over
+    `path` when the block ends normally, deleted when it raises. For outputs written as they are
+    produced (a live stream's online tracks), so memory does not grow with the stream."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -100,7 +105,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as handle:
             os.fchmod(handle.fileno(), 0o666 & ~current_umask())
-            handle.write(data)
+            yield handle
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
@@ -112,7 +117,13 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         if isinstance(err, OSError) and not isinstance(err, MifkitError):
             raise _output_error(err, path) from None
         raise
-    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write `data` to a temporary file beside `path`, fsync it, then rename it over `path`."""
+    with atomic_stream(path) as handle:
+        handle.write(data)
+    return Path(path)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
