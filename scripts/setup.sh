@@ -31,12 +31,14 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt
     || echo "setup: chromium could not be installed; the report's browser test will skip" >&2
 fi
 "${pip[@]}" install "supervision>=0.30"
+# mifkit[tune]: Optuna and Ray, for `mifkit tune` and `--executor ray` (tests/test_tune.py); about 30 s.
+"${pip[@]}" install "optuna>=4.0" "ray>=2.30"
 if .venv/bin/python -m pip show opencv-python >/dev/null 2>&1; then
   "${pip[@]}" uninstall -y opencv-python
   "${pip[@]}" install --force-reinstall --no-deps opencv-python-headless
 fi
 .venv/bin/python - <<'PY'
 import cv2, trackeval, torch, lap, filterpy, pluggy, yaml  # noqa: F401
-import mifkit_plugins, supervision  # noqa: F401
+import mifkit_plugins, supervision, optuna, ray  # noqa: F401
 print(f"mifkit environment ready: cv2 {cv2.__version__} (headless), torch {torch.__version__}")
 PY
