@@ -111,6 +111,9 @@ def cmd_track(args) -> int:
     fps = t.frames / t.loop_seconds if t.loop_seconds > 0 else 0.0
     print(f"{pipeline.name}: {info.name}, {frames} frame(s), {len(np.unique(rows[:, 1])) if len(rows) else 0} "
           f"track(s) -> {result_path} and {online_path.name} ({fps:.1f} frames/s in the tracker)")
+    from mifkit.runner import SequenceResult, timing_table
+
+    print(timing_table([SequenceResult(info.name, rows, t.frames, t.loop_seconds, dict(t.stage_seconds))]))
     stats = tracker.stats() | {f"detector.{k}": v for k, v in detector.stats().items()}
     for k in sorted(stats):
         print(f"{k}: {stats[k]}")
