@@ -30,7 +30,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mifkit.camera.ecc import EccCameraMotion, auto_downscale, identity_warp  # noqa: E402
+from mifkit_plugins.camera import EccCameraMotion, auto_downscale, identity_warp  # noqa: E402
 from mifkit.camera.files import camera_motion_filename, read_camera_motion  # noqa: E402
 
 MOVING = ["MOT17-05-FRCNN", "MOT17-10-FRCNN", "MOT17-11-FRCNN", "MOT17-13-FRCNN"]

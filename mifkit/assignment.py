@@ -114,27 +114,35 @@ def solve_sparse(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, c
 def solve_checked(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
                   max_cost: float) -> tuple[np.ndarray, np.ndarray]:
     """`solve_sparse` for callers that already guarantee its input checks: intp index arrays of one
-    length, distinct (row, col) pairs, finite costs all <= max_cost, at least one pair. The checks
-    cost more than the matching itself on a typical frame, so the association's hot path skips them."""
+    length, distinct (row, col) pairs sorted by row then column (as candidate graphs are), finite
+    costs all <= max_cost. The checks cost more than the matching itself on a typical frame, so the
+    association's hot path skips them."""
+    n = rows.size
+    if n <= 1:
+        return (rows, cols) if n else _empty()
+    # Shortcut: every allowed match is worth max_cost - cost >= 0, so sum over rows of (max_cost - the
+    # row's cheapest cost) bounds any matching's worth. If the rows' cheapest pairs use distinct
+    # columns, taking them all reaches the bound: optimal. The same holds with rows and columns
+    # swapped. Blocking makes this the common case; it is decided per component further down.
+    row_best = _sorted_row_minima(rows, cost)  # one pair per row (ties: lowest column), rows ascending
+    best_cols = cols if row_best is None else cols[row_best]
+    if np.bincount(best_cols).max() <= 1:
+        return (rows, cols) if row_best is None else (rows[row_best], best_cols)
+    col_best = cheapest_pairs(cols, rows, cost)  # one pair per column (ties: lowest row)
+    best_rows = rows[col_best]
+    if np.bincount(best_rows).max() <= 1:
+        pick = col_best[np.argsort(best_rows, kind="stable")]
+        return rows[pick], cols[pick]
+
     # Relabel the rows and columns that have a pair, densely, in increasing order.
     urows, r = _relabel(rows)
     ucols, c = _relabel(cols)
     nr, nc = urows.size, ucols.size
-    cost, limit = _effective_limit(cost, max_cost, min(nr, nc))
-
-    # Shortcut: every allowed match is worth limit - cost >= 0, so sum over rows of (limit - the
-    # row's cheapest cost) bounds any matching's worth. If the rows' cheapest pairs use distinct
-    # columns, taking them all reaches the bound: optimal. The same holds with rows and columns
-    # swapped. Blocking makes this the common case; it is decided per component further down.
-    row_best = cheapest_pairs(r, c, cost)  # one pair per row, rows ascending
-    col_best = cheapest_pairs(c, r, cost)  # one pair per column
+    if row_best is None:
+        row_best = np.arange(n)
     row_claims = np.bincount(c[row_best], minlength=nc)
     col_claims = np.bincount(r[col_best], minlength=nr)
-    if row_claims.max() <= 1:
-        return urows[r[row_best]], ucols[c[row_best]]
-    if col_claims.max() <= 1:
-        pick = col_best[np.argsort(r[col_best], kind="stable")]
-        return urows[r[pick]], ucols[c[pick]]
+    cost, limit = _effective_limit(cost, max_cost, min(nr, nc))
     if nr * nc <= _DENSE_CELLS:
         mr, mc = _dense_block(r, c, cost, nr, nc, limit)
         return urows[mr], ucols[mc]
@@ -167,6 +175,25 @@ def solve_checked(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray,
     mc = np.concatenate(out_c)
     order = np.argsort(mr, kind="stable")
     return urows[mr[order]], ucols[mc[order]]
+
+
+def _sorted_row_minima(rows: np.ndarray, cost: np.ndarray) -> np.ndarray | None:
+    """Index of the cheapest pair of each row for pairs sorted by (row, column), ties to the lowest
+    column; None when every row has one pair (all of them are the minima). A segmented minimum: no
+    sort, unlike `cheapest_pairs`, which the few dozen pairs of a frame notice."""
+    n = rows.size
+    new_row = np.empty(n, dtype=bool)
+    new_row[0] = True
+    np.not_equal(rows[1:], rows[:-1], out=new_row[1:])
+    starts = new_row.nonzero()[0]
+    if len(starts) == n:
+        return None
+    seg = np.cumsum(new_row) - 1
+    at_min = (cost == np.minimum.reduceat(cost, starts)[seg]).nonzero()[0]
+    first = np.empty(len(at_min), dtype=bool)
+    first[0] = True
+    np.not_equal(seg[at_min[1:]], seg[at_min[:-1]], out=first[1:])
+    return at_min[first]
 
 
 def _relabel(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -16,7 +16,7 @@ from typing import Any, Literal
 import yaml
 
 from mifkit.errors import MifkitError, read_text_file
-from mifkit.params import as_dict, build_params, param
+from mifkit.params import Locate, as_dict, build_params, param
 from mifkit.pipeline_files import resolve_pipeline_path
 from mifkit.plugins import Registry
 from mifkit.stages import KINDS
@@ -371,11 +371,23 @@ def validate(data: dict, loc: Locations, registry: Registry, *, source: Path | N
         if not isinstance(raw_params, dict):
             raise fail(f"{kind}.params", "expected a mapping of parameters")
         params = build_params(entry.cls.Params, raw_params, prefix=f"{kind}.params", locate=locate)
+        check_stage_params(entry.cls, params, f"{kind}.params", locate)
         stages[kind] = StageSpec(kind, use, params, str(entry.provider))
 
     pipeline = Pipeline(name, description, source, detections, stages)
     _check_compatibility(pipeline, registry, fail)
     return pipeline
+
+
+def check_stage_params(cls: type, params: Any, prefix: str, locate: Locate | None = None) -> None:
+    """The stage's own `check(params)` (what its fields' types and bounds cannot say), with the error
+    located at the YAML key of the parameter it names."""
+    try:
+        cls.check(params)
+    except MifkitError as err:
+        key = f"{prefix}.{err.key}" if err.key else prefix
+        file, line = locate(key) if locate else (None, None)
+        raise MifkitError(err.message, file=file, line=line, key=key) from None
 
 
 def _check_compatibility(p: Pipeline, registry: Registry, fail) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -47,3 +49,29 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarr
             continue
         suppressed[i + 1:] |= iou[i, i + 1:] > iou_threshold
     return np.sort(order[~suppressed])
+
+
+def warp_boxes(boxes: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Move (N, 4) x1, y1, x2, y2 boxes by the camera warp `A` (2x3, previous -> current frame).
+
+    The box centre is warped exactly; width and height are multiplied by the stretch of the image x
+    and y axes (the column norms of ``A[:, :2]``, i.e. the zoom of a similarity). The box stays
+    axis-aligned and keeps its aspect ratio under a similarity: a pedestrian stays upright when the
+    camera rolls slightly, where warping the two corners (as Tracktor does) would shrink or grow it
+    with the rotation and the hull of four warped corners would inflate it. The Kalman stages' state
+    warp (`mifkit_plugins.motion.warp.state_warp`) uses the same convention."""
+    boxes = np.asarray(boxes, dtype=np.float64)
+    if boxes.ndim != 2 or boxes.shape[1] != 4:
+        raise ValueError(f"boxes must have shape (N, 4), got {boxes.shape}")
+    A = np.asarray(A, dtype=np.float64)
+    if A.shape != (2, 3):
+        raise ValueError(f"A must have shape (2, 3), got {A.shape}")
+    L = A[:, :2]
+    stretch = (math.hypot(L[0, 0], L[1, 0]), math.hypot(L[0, 1], L[1, 1]))  # of the x and y axes
+    centre = 0.5 * (boxes[:, 0:2] + boxes[:, 2:4])
+    half = 0.5 * (boxes[:, 2:4] - boxes[:, 0:2]) * stretch
+    centre = centre @ L.T + A[:, 2]
+    out = np.empty_like(boxes)
+    out[:, 0:2] = centre - half
+    out[:, 2:4] = centre + half
+    return out

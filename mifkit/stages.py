@@ -20,11 +20,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable, ClassVar, Generic, TypeVar
 
 import numpy as np
 
 from mifkit.params import NoParams
+
+P = TypeVar("P")
+"""A stage's parameter dataclass: `class EccCamera(CameraStage[EccParams])` types `self.params`."""
 
 TrackColumns = dict[str, np.ndarray]
 """A stage's per-track state: named arrays whose first axis is the track row.
@@ -147,8 +150,10 @@ class Frame:
         return self._image
 
 
-class Stage:
-    """Base of all stages. Subclasses set `kind` (via the kind base class), `name` and `Params`.
+class Stage(Generic[P]):
+    """Base of all stages. Subclasses set `kind` (via the kind base class), `name` and `Params`, and
+    name the same dataclass as the type argument (`MotionStage[KalmanParams]`) so that
+    `self.params.alpha` type-checks.
 
     A stage instance lives for one sequence: the runner builds a fresh one per sequence, so state
     never leaks between sequences. Heavy shared resources (model weights) belong in a module-level
@@ -157,13 +162,20 @@ class Stage:
 
     kind: ClassVar[str] = ""
     name: ClassVar[str] = ""
-    Params: ClassVar[type] = NoParams
+    Params: ClassVar[type[Any]] = NoParams
     needs_images: ClassVar[bool] = False
     active: ClassVar[bool] = True  # False for the `none` stages: the runner skips their calls
 
-    def __init__(self, params: Any, sequence: SequenceInfo) -> None:
-        self.params = params
+    def __init__(self, params: P, sequence: SequenceInfo) -> None:
+        self.params: P = params
         self.sequence = sequence
+
+    @classmethod
+    def check(cls, params: P) -> None:
+        """Checks of `params` beyond each field's declared type and bounds (an odd size, two fields
+        that exclude each other). `mifkit show` and every run call it while validating the pipeline,
+        before any sequence exists, so a constructor never has to. Raise `MifkitError(message,
+        key=<parameter name>)`; the caller turns the key into the YAML's file:line."""
 
     def stats(self) -> dict[str, float | int]:
         """Counters worth reporting after a run (e.g. ECC non-convergences)."""
@@ -175,7 +187,7 @@ class Stage:
         return doc[0] if doc else ""
 
 
-class CameraStage(Stage):
+class CameraStage(Stage[P]):
     kind = "camera"
 
     def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
@@ -183,7 +195,7 @@ class CameraStage(Stage):
         raise NotImplementedError
 
 
-class MotionStage(Stage):
+class MotionStage(Stage[P]):
     kind = "motion"
     uses_camera_motion: ClassVar[bool] = False
     distance_dof: ClassVar[int] = 4
@@ -209,14 +221,14 @@ class MotionStage(Stage):
         raise NotImplementedError
 
 
-class BlockingStage(Stage):
+class BlockingStage(Stage[P]):
     kind = "blocking"
 
     def candidates(self, track_boxes: np.ndarray, detections: Detections, frame: Frame) -> Candidates:
         raise NotImplementedError
 
 
-class ReIDStage(Stage):
+class ReIDStage(Stage[P]):
     kind = "reid"
     needs_images = True
 
@@ -224,7 +236,7 @@ class ReIDStage(Stage):
         raise NotImplementedError
 
 
-class AppearanceStage(Stage):
+class AppearanceStage(Stage[P]):
     kind = "appearance"
 
     def init_state(self, embeddings: Embeddings, det_idx: np.ndarray, detections: Detections,
@@ -242,14 +254,14 @@ class AppearanceStage(Stage):
         raise NotImplementedError
 
 
-class AssociationStage(Stage):
+class AssociationStage(Stage[P]):
     kind = "association"
 
     def associate(self, problem: AssociationInput) -> Matches:
         raise NotImplementedError
 
 
-class DetectorStage(Stage):
+class DetectorStage(Stage[P]):
     """Produces a frame's person detections. Not one of the tracker's per-frame kinds: a detector
     feeds a `Tracker` from outside (`mifkit track`), so a user's own model plugs in the same way.
 
@@ -262,7 +274,7 @@ class DetectorStage(Stage):
         raise NotImplementedError
 
 
-class LifecycleStage(Stage):
+class LifecycleStage(Stage[P]):
     kind = "lifecycle"
 
     def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
@@ -290,7 +302,7 @@ class LifecycleStage(Stage):
         return rows
 
 
-KIND_BASES: dict[str, type[Stage]] = {
+KIND_BASES: dict[str, type[Stage[Any]]] = {
     "camera": CameraStage,
     "motion": MotionStage,
     "blocking": BlockingStage,

@@ -88,9 +88,17 @@ def test_only_candidate_pairs_are_considered():
     assert pairs(a.associate(prob)) == {(1, 1)}
 
 
-def test_shortcut_solver_agrees_with_solve_sparse():
-    from mifkit.assignment import solve_sparse
-    from mifkit_plugins.association import _solve
+def dense_reference(nt, nd, t, d, cost, max_cost):
+    """lapjv on the dense matrix (absent pairs infinite): independent of the sparse shortcuts."""
+    from mifkit.assignment import solve_dense
+
+    matrix = np.full((nt, nd), np.inf)
+    matrix[t, d] = cost
+    return solve_dense(matrix, max_cost)
+
+
+def test_shortcut_solver_agrees_with_dense_lapjv():
+    from mifkit.assignment import solve_checked
 
     rng = np.random.default_rng(5)
     for i in range(600):
@@ -99,19 +107,18 @@ def test_shortcut_solver_agrees_with_solve_sparse():
         keep = rng.random(len(c)) < (0.15, 0.4, 0.8)[i % 3]
         t, d = c.track_idx[keep], c.det_idx[keep]
         cost = rng.random(len(t)) * 0.7
-        got = _solve(int(nt), int(nd), t, d, cost, 0.7)
-        want = solve_sparse(int(nt), int(nd), t, d, cost, 0.7)
+        got = solve_checked(t, d, cost, 0.7)
+        want = dense_reference(int(nt), int(nd), t, d, cost, 0.7)
         got_pairs = set(zip(*map(list, got)))
         want_pairs = set(zip(*map(list, want)))
         assert got_pairs == want_pairs
-        assert list(got[0]) == sorted(got[0])  # rows sorted, like solve_sparse
+        assert list(got[0]) == sorted(got[0])  # rows sorted, like solve_dense
 
 
 def test_shortcut_solver_is_optimal_with_ties():
     """Costs on a coarse grid tie often: the shortcuts may then pick another optimum than the solver,
     but never a worse one (same objective, a valid matching)."""
-    from mifkit.assignment import solve_sparse
-    from mifkit_plugins.association import _solve
+    from mifkit.assignment import solve_checked
 
     def objective(rows, cols, cost_of, max_cost, nt, nd):
         unmatched = (nt - len(rows)) + (nd - len(cols))
@@ -125,8 +132,8 @@ def test_shortcut_solver_is_optimal_with_ties():
         t, d = c.track_idx[keep], c.det_idx[keep]
         cost = rng.integers(0, 4, len(t)) * 0.2  # 0, 0.2, 0.4, 0.6
         cost_of = {(int(a), int(b)): float(v) for a, b, v in zip(t, d, cost)}
-        got = _solve(nt, nd, t, d, cost, 0.7)
-        want = solve_sparse(nt, nd, t, d, cost, 0.7)
+        got = solve_checked(t, d, cost, 0.7)
+        want = dense_reference(nt, nd, t, d, cost, 0.7)
         assert len(set(got[0])) == len(got[0]) and len(set(got[1])) == len(got[1])
         assert all((int(a), int(b)) in cost_of for a, b in zip(*got))
         assert list(got[0]) == sorted(got[0])

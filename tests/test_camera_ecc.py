@@ -8,8 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-import mifkit.camera.ecc as ecc_module
-from mifkit.camera.ecc import EccCameraMotion, auto_downscale, is_identity, warp_boxes, warp_points
+import mifkit_plugins.camera as ecc_module
+from mifkit.geometry import warp_boxes
+from mifkit_plugins.camera import EccCameraMotion, auto_downscale, is_identity, warp_points
 from mifkit.camera.files import read_camera_motion
 
 DATA = Path(__file__).parent / "data" / "camera"

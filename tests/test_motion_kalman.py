@@ -12,7 +12,8 @@ from mifkit.stages import Frame, SequenceInfo
 from mifkit_plugins.motion.boxes import EccMotion
 from mifkit_plugins.motion.kalman import KalmanEccMotion, KalmanMotion, KalmanParams, MIMotion, MIParams
 from mifkit_plugins.motion.kalman_core import NDIM, BatchKalman, boxes_to_z, state_to_boxes, transition
-from mifkit_plugins.motion.warp import intension, state_warp, warp_box_states
+from mifkit.geometry import warp_boxes
+from mifkit_plugins.motion.warp import intension, state_warp
 
 SEQ = SequenceInfo("SYN-01", 30.0, 100, 1920, 1080)
 
@@ -119,7 +120,7 @@ def test_state_warp_matches_box_warp_and_moves_covariance():
     s[:, :4] = boxes_to_z(boxes)
     s[:, 4:] = [[1.0, 2.0, 0.1, 0.2], [-1.0, 0.5, 0.0, 0.0]]
     moved = s @ J.T + b
-    np.testing.assert_allclose(state_to_boxes(moved), warp_box_states(boxes, A), atol=1e-9)
+    np.testing.assert_allclose(state_to_boxes(moved), warp_boxes(boxes, A), atol=1e-9)
     np.testing.assert_allclose(moved[:, 4:6], s[:, 4:6] @ A[:, :2].T, atol=1e-12)  # velocity: linear part only
     # kalman_ecc prior = J (alpha F P F^T + Q) J^T
     m = KalmanEccMotion(KalmanParams(), SEQ)
@@ -222,7 +223,7 @@ def test_compact_form_equals_the_full_filter_and_switches_on_affine_warps(cls, p
     affine[0, 1] += 0.02  # shear: not a similarity
     warps[15] = affine
     fast, full = cls(params, SEQ), cls(params, SEQ)
-    full.compact = False
+    full.use_full_covariance()
     a = run_filter(fast, boxes, warps, 2)
     b = run_filter(full, boxes, warps, 2)
     assert not fast.compact or cls is KalmanMotion  # kalman ignores warps: stays compact

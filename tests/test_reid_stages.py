@@ -87,9 +87,17 @@ def test_mifnet_stage_reads_the_weights_param_and_returns_visibility(tmp_path, c
         MIFNetReID(ReIDParams(weights=str(tmp_path / "missing.pt")), info)
 
 
-def test_bad_input_size_is_a_user_error(campus_frame):
+def test_bad_input_size_is_a_user_error_found_by_validation():
+    """Found while the pipeline is validated (so `mifkit show` reports it), not by the constructor."""
+    from mifkit.config import resolve_pipeline
+    from mifkit.plugins import build_registry
+
     with pytest.raises(MifkitError, match="input_size"):
-        OSNetReID(ReIDParams(input_size=(8, 4)), campus_frame[0])
+        OSNetReID.check(ReIDParams(input_size=(8, 4)))
+    OSNetReID.check(ReIDParams(input_size=(16, 16)))
+    with pytest.raises(MifkitError, match="at least 16 x 16") as err:
+        resolve_pipeline("mift", build_registry(), ["reid.params.input_size=[8, 4]"])
+    assert err.value.key == "reid.params.input_size"
 
 
 def test_mift_pipelines_track_a_short_real_sequence(cli, tmp_path):

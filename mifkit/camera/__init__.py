@@ -1,6 +1,8 @@
-"""Camera motion: ECC estimation between consecutive frames and the per-frame GMC file format."""
+"""Camera motion files: the per-frame GMC format that `mifkit run` reads and caches warps in.
 
-from mifkit.camera.ecc import EccCameraMotion, auto_downscale, identity_warp, is_identity, warp_boxes, warp_points
+The ECC estimator itself is a stage (`mifkit_plugins.camera`); the file format is core because the
+runner and the CLI read and write it whatever camera stage produced the warps."""
+
 from mifkit.camera.files import (
     ablation_first_frame,
     camera_motion_filename,
@@ -11,7 +13,6 @@ from mifkit.camera.files import (
 )
 
 __all__ = [
-    "EccCameraMotion", "auto_downscale", "identity_warp", "is_identity", "warp_boxes", "warp_points",
     "ablation_first_frame", "camera_motion_filename", "find_camera_motion", "format_camera_motion",
     "read_camera_motion", "write_camera_motion",
 ]

@@ -28,17 +28,18 @@ See docs/appearance.md for the choices behind these definitions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
-from mifkit.params import param
+from mifkit.params import NoParams, param
 from mifkit.plugins import hookimpl
 from mifkit.stages import AppearanceStage, Candidates, Detections, Embeddings, Frame, TrackColumns
 
 _EPS = 1e-6
 
 
-class NoAppearance(AppearanceStage):
+class NoAppearance(AppearanceStage[NoParams]):
     """No appearance cue."""
 
     name = "none"
@@ -61,6 +62,9 @@ class FusionParams(HistoryParams):
     lambda_aspect: float = param(1.0, "weight of the aspect-ratio difference, Eq. 8 lambda_2", ge=0.0)
     lambda_visibility: float = param(1.0, "weight of the visibility difference, Eq. 8 lambda_3", ge=0.0)
     lambda_time: float = param(1.0, "weight of the time difference, Eq. 8 lambda_4", ge=0.0)
+
+
+HistoryP = TypeVar("HistoryP", bound=HistoryParams)
 
 
 # --------------------------------------------------------------------------------------------- helpers
@@ -112,7 +116,7 @@ def cosine_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------------------------- stages
 
-class HistoryAppearance(AppearanceStage):
+class HistoryAppearance(AppearanceStage[HistoryP]):
     """Base of the history stages: ring-buffer columns, init and update; subclasses define `distance`."""
 
     Params = HistoryParams
@@ -156,7 +160,7 @@ class HistoryAppearance(AppearanceStage):
         state["count"][rows] += 1
 
 
-class AverageAppearance(HistoryAppearance):
+class AverageAppearance(HistoryAppearance[HistoryParams]):
     """Cosine distance to the mean of the track's feature history (Table 2 'ReID(avg)')."""
 
     name = "avg"
@@ -169,7 +173,7 @@ class AverageAppearance(HistoryAppearance):
         return cosine_distance(mean[inv], embeddings.features[candidates.det_idx])
 
 
-class LatestAppearance(HistoryAppearance):
+class LatestAppearance(HistoryAppearance[HistoryParams]):
     """Cosine distance to the newest feature of the track (Table 2 'ReID(latest)')."""
 
     name = "latest"
@@ -183,7 +187,7 @@ class LatestAppearance(HistoryAppearance):
         return np.where(count > 0, d, 1.0)
 
 
-class FusionAppearance(HistoryAppearance):
+class FusionAppearance(HistoryAppearance[FusionParams]):
     """The paper's adaptive feature fusion (scale, aspect, visibility, time) per candidate pair."""
 
     name = "fusion"

@@ -1,14 +1,15 @@
 """Built-in association stages: combine per-pair distances, solve the assignment over candidates.
 
 `iou`: SORT's single IoU assignment. `mif`: the paper's Section 3.4 association, in rounds over the
-candidate graph only (`mifkit.assignment.solve_sparse` on the pairs each round allows):
+candidate graph only (`mifkit.assignment.solve_checked` on the pairs each round allows):
 
 1. high-score detections x all tracks: cost 1 - IoU of the predicted box, with pairs outside the
    chi-square gate of the Mahalanobis distance d_m (innovation covariance S of the filter, dof =
    `AssociationInput.motion_dof`) removed for tracks old enough for S to mean something
    (`gate_min_hits`).
-2. (ByteTrack's second round) low-score detections x the tracks of round 1 left unmatched that were
-   matched in the previous frame: 1 - IoU, stricter `low_min_iou`.
+2. (ByteTrack's second round, `mifkit.association_rounds.low_score_round`, shared with `mift`)
+   low-score detections x the tracks of round 1 left unmatched that were matched in the previous
+   frame: 1 - IoU, stricter `low_min_iou`.
 3. reconnection: remaining high-score detections x remaining lost tracks (time gap 2 .. max_time_gap):
    cost d_m' = d_m / chi2_gate inside the gate (no overlap needed: a track lost for a while has drifted
    off its detection, which is where S, grown by the fading memory, is the better judge).
@@ -22,12 +23,11 @@ refuses appearance distances rather than ignoring them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
-from scipy.special import chdtri  # imported here, not in the frame loop (scipy.stats takes seconds)
 
-from mifkit.assignment import cheapest_pairs, solve_checked, solve_sparse
+from mifkit.assignment import solve_checked, solve_sparse
+from mifkit.association_rounds import chi2_gate, low_score_round
 from mifkit.errors import MifkitError
 from mifkit.geometry import pair_iou
 from mifkit.params import param
@@ -43,7 +43,7 @@ class IoUParams:
                            ge=0.0, le=1.0)
 
 
-class IoUAssociation(AssociationStage):
+class IoUAssociation(AssociationStage[IoUParams]):
     """SORT-style: cost 1 - IoU between predicted track boxes and detections, one optimal assignment."""
 
     name = "iou"
@@ -55,54 +55,6 @@ class IoUAssociation(AssociationStage):
         rows, cols = solve_sparse(c.n_tracks, c.n_dets, c.track_idx, c.det_idx, 1.0 - iou,
                                   1.0 - self.params.min_iou)
         return Matches(rows, cols)
-
-
-@lru_cache(maxsize=None)
-def chi2_gate(dof: int, probability: float) -> float:
-    """Inverse chi-square CDF: the squared-Mahalanobis threshold that keeps `probability` of true matches."""
-    return float(chdtri(dof, 1.0 - probability))
-
-
-def _solve(n_tracks: int, n_dets: int, t: np.ndarray, d: np.ndarray, cost: np.ndarray,
-           max_cost: float) -> tuple[np.ndarray, np.ndarray]:
-    """`solve_sparse` over pairs that all satisfy cost <= max_cost, with a shortcut for the common case.
-
-    Every allowed pair is worth ``max_cost - cost >= 0`` against leaving both ends unmatched, so the
-    sum over tracks of (max_cost - the track's cheapest cost) bounds the worth of any matching. When
-    the tracks' cheapest pairs use distinct detections, taking them all reaches that bound: it is an
-    optimal matching, found without the solver (the same argument `solve_sparse` makes after its own
-    set-up; ties go to the lowest detection, as there), and likewise from the detections' side.
-    `t` is sorted, being a selection of the candidates in (track, detection) order."""
-    n = len(t)
-    if n == 0:
-        return _EMPTY, _EMPTY
-    if n == 1:
-        return t, d
-    new_track = np.empty(n, dtype=bool)
-    new_track[0] = True
-    np.not_equal(t[1:], t[:-1], out=new_track[1:])
-    starts = new_track.nonzero()[0]
-    if len(starts) == n:  # one pair per track
-        best = None
-    else:
-        seg = np.cumsum(new_track) - 1
-        at_min = cost == np.minimum.reduceat(cost, starts)[seg]
-        idx = at_min.nonzero()[0]
-        first = np.empty(len(idx), dtype=bool)
-        first[0] = True
-        np.not_equal(seg[idx[1:]], seg[idx[:-1]], out=first[1:])
-        best = idx[first]
-    bd = d if best is None else d[best]
-    if np.bincount(bd, minlength=n_dets).max() <= 1:
-        return (t, d) if best is None else (t[best], bd)
-    # The same bound from the detections' side: if their cheapest pairs (ties: lowest track) use
-    # distinct tracks, those pairs are optimal. This settles most of the remaining frames.
-    col_best = cheapest_pairs(d, t, cost)
-    bt = t[col_best]
-    if np.bincount(bt, minlength=n_tracks).max() <= 1:
-        pick = col_best[np.argsort(bt, kind="stable")]
-        return t[pick], d[pick]
-    return solve_checked(t, d, cost, max_cost)  # pairs come from the candidates: distinct, finite, allowed
 
 
 @dataclass(frozen=True)
@@ -123,7 +75,7 @@ class MifParams:
                                   "(the paper's time gap for camera-motion scenes)", ge=1)
 
 
-class MifAssociation(AssociationStage):
+class MifAssociation(AssociationStage[MifParams]):
     """Motion-only rounds: IoU with a Mahalanobis chi-square gate, low-score round, optional reconnection."""
 
     name = "mif"
@@ -152,7 +104,7 @@ class MifAssociation(AssociationStage):
             allowed &= (md <= gate) | (problem.tracks.hits[t_idx] < p.gate_min_hits)
         max_cost = 1.0 - p.min_iou
         sel = allowed.nonzero()[0]
-        rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], cost[sel], max_cost)
+        rows, cols = solve_checked(t_idx[sel], d_idx[sel], cost[sel], max_cost)
         out_rows, out_cols = [rows], [cols]
         if len(rows) == c.n_tracks:  # every track matched: nothing left for rounds 2 and 3
             return Matches(rows, cols)
@@ -162,13 +114,8 @@ class MifAssociation(AssociationStage):
 
         # round 2: low-score detections, tracks matched in the previous frame
         if p.second_round and not high_det.all():
-            allowed = ~pair_high
-            allowed &= iou >= p.low_min_iou
-            allowed &= (free_t & (problem.tracks.time_since_update == 1))[t_idx]
-            sel = allowed.nonzero()[0]
-            if len(sel):
-                rows2, cols2 = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel],
-                                      1.0 - p.low_min_iou)
+            rows2, cols2 = low_score_round(problem, iou, pair_high, free_t, p.low_min_iou)
+            if len(rows2):
                 out_rows.append(rows2)
                 out_cols.append(cols2)
                 free_t[rows2] = False
@@ -183,7 +130,7 @@ class MifAssociation(AssociationStage):
                 allowed = pair_high & lost[t_idx] & free_d[d_idx] & (md <= gate)
                 sel = allowed.nonzero()[0]
                 if len(sel):
-                    rows, cols = _solve(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], md[sel] / gate, 1.0)
+                    rows, cols = solve_checked(t_idx[sel], d_idx[sel], md[sel] / gate, 1.0)
                     out_rows.append(rows)
                     out_cols.append(cols)
 

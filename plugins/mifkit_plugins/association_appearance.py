@@ -12,8 +12,9 @@ distance) or the squared Mahalanobis distance divided by its chi-square gate (`m
 1 at the gate). Pairs are impossible when outside the appearance gate, the Mahalanobis gate (tracks
 with at least `gate_min_hits` matches) or, for tracks matched in the previous frame, below
 `min_iou`; the assignment is solved over the candidate graph with `max_cost` as the limit. A second
-round (ByteTrack's) gives low-score detections to the still-unmatched tracks of the previous frame
-by IoU alone. Without an appearance distance the stage is the same rounds with w = 1.
+round (ByteTrack's, `mifkit.association_rounds.low_score_round`, shared with `mif`) gives low-score
+detections to the still-unmatched tracks of the previous frame by IoU alone. Without an appearance
+distance the stage is the same rounds with w = 1.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ from typing import Literal
 import numpy as np
 
 from mifkit.assignment import solve_sparse
+from mifkit.association_rounds import chi2_gate, low_score_round
 from mifkit.geometry import pair_iou
-from mifkit_plugins.association import chi2_gate
 from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import AssociationInput, AssociationStage, Matches
@@ -51,7 +52,7 @@ class MiftParams:
                                ge=0.0, le=1.0)
 
 
-class MiftAssociation(AssociationStage):
+class MiftAssociation(AssociationStage[MiftParams]):
     """MIFT Eq. (cost): d = w d_m + (1 - w) d_a with w = miss_rate ** time_gap, gated, over the candidate graph."""
 
     name = "mift"
@@ -101,11 +102,9 @@ class MiftAssociation(AssociationStage):
 
         free_t = np.ones(c.n_tracks, dtype=bool)
         free_t[rows] = False
-        allowed = ~pair_high & free_t[t_idx] & tracked & (iou >= p.low_min_iou)
-        sel = np.flatnonzero(allowed)
-        if len(sel) == 0:
+        r2, c2 = low_score_round(problem, iou, pair_high, free_t, p.low_min_iou)
+        if len(r2) == 0:
             return Matches(rows, cols)
-        r2, c2 = solve_sparse(c.n_tracks, c.n_dets, t_idx[sel], d_idx[sel], 1.0 - iou[sel], 1.0 - p.low_min_iou)
         return Matches(np.concatenate([rows, r2]), np.concatenate([cols, c2]))
 
 

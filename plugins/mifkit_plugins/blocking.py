@@ -65,7 +65,7 @@ class IntegralParams(RegionParams):
                                       "the tracks snapped to it, where that halves the lookups (same result)")
 
 
-class NoBlocking(BlockingStage):
+class NoBlocking(BlockingStage[NoParams]):
     """Every (track, detection) pair is a candidate."""
 
     name = "none"
@@ -81,7 +81,7 @@ _LOOP_MIN_DETS = 64  # integral image: numpy cumsum up to this many detections, 
 _SHARE_MIN_PAIRS = 1 << 17  # integral: share region answers only from this many (track, det) pairs
 
 
-class IoUBlocking(BlockingStage):
+class IoUBlocking(BlockingStage[RegionParams]):
     """Detections whose box meets the track's search region (exact test on every pair)."""
 
     name = "iou"
@@ -135,7 +135,7 @@ def _count_dtype(n_cells: int) -> type:
     return np.uint64
 
 
-class IntegralBlocking(BlockingStage):
+class IntegralBlocking(BlockingStage[IntegralParams]):
     """MIFT's 3D integral image: detections in the grid cells that the track's search region touches."""
 
     name = "integral"

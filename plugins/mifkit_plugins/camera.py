@@ -1,18 +1,241 @@
-"""Built-in camera-motion stages: `none` (identity) and `ecc` (Enhanced Correlation Coefficient, Sec. 3.1)."""
+"""Built-in camera-motion stages: `none` (identity) and `ecc` (Enhanced Correlation Coefficient, Sec. 3.1),
+with the ECC estimator they wrap (`EccCameraMotion`, also usable on its own).
+
+Convention (the same as the GMC files, see `mifkit.camera.files`): a warp ``A`` (2x3, float64) maps a pixel of
+the previous frame to the current one, ``x_cur = A[:, :2] @ x_prev + A[:, 2]``, in full-resolution pixel
+coordinates (pixel centres at integer coordinates, as OpenCV uses them).
+
+``findTransformECC(template, input)`` returns W with ``template(x) ~ input(W x)`` (the docs' "use
+WARP_INVERSE_MAP to align input to template"). With template = previous frame and input = current frame,
+content at x in the previous frame is found at W x in the current one, so W is already ``A``; no inversion.
+The benchmark ``benchmarks/ecc_vs_gmc.py`` checks this against the shared GMC files on real frames.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
+import cv2
 import numpy as np
 
-from mifkit.params import param
+from mifkit.errors import MifkitError
+from mifkit.params import NoParams, param
 from mifkit.plugins import hookimpl
-from mifkit.stages import CameraStage, Detections, Frame
+from mifkit.stages import CameraStage, Detections, Frame, SequenceInfo
+
+_WARP_MODES = {
+    "translation": cv2.MOTION_TRANSLATION,
+    "euclidean": cv2.MOTION_EUCLIDEAN,
+    "affine": cv2.MOTION_AFFINE,
+}
+# OpenCV >= 4.12 can mask the template too; older versions only mask the input image.
+_HAVE_TEMPLATE_MASK = hasattr(cv2, "findTransformECCWithMask")
 
 
-class NoCameraMotion(CameraStage):
+def identity_warp() -> np.ndarray:
+    return np.eye(2, 3, dtype=np.float64)
+
+
+def is_identity(A: np.ndarray, tol: float = 1e-6, translation_tol: float | None = None) -> bool:
+    """True when the linear part is within `tol` of I and the translation within `translation_tol` pixels.
+
+    `translation_tol` defaults to `tol`; give it separately because pixels and the unitless linear part have
+    very different scales (e.g. ``tol=1e-3, translation_tol=0.1`` for "the camera did not move").
+    """
+    A = np.asarray(A, dtype=np.float64)
+    if A.shape != (2, 3):
+        raise ValueError(f"A must have shape (2, 3), got {A.shape}")
+    ttol = tol if translation_tol is None else translation_tol
+    return bool(np.all(np.abs(A[:, :2] - np.eye(2)) <= tol) and np.all(np.abs(A[:, 2]) <= ttol))
+
+
+def warp_points(points: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """Apply a 2x3 warp to (N, 2) points."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    A = np.asarray(A, dtype=np.float64)
+    return points @ A[:, :2].T + A[:, 2]
+
+
+def auto_downscale(width: int, max_width: int = 480) -> int:
+    """The smallest integer factor that brings `width` to at most `max_width` (640 -> 2, 1920 -> 4)."""
+    return max(1, math.ceil(width / max_width))
+
+
+def _to_gray(frame: np.ndarray) -> np.ndarray:
+    frame = np.asarray(frame)
+    if frame.ndim == 3 and frame.shape[2] == 1:
+        frame = frame[:, :, 0]
+    if frame.ndim == 2:
+        return frame
+    if frame.ndim == 3 and frame.shape[2] == 3:
+        return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        return cv2.cvtColor(frame, cv2.COLOR_BGRA2GRAY)
+    raise ValueError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {frame.shape}")
+
+
+class EccCameraMotion:
+    """Frame-to-frame camera motion by ECC; keeps the previous frame so each frame is aligned to the one before.
+
+    Parameters (defaults tuned with ``benchmarks/ecc_vs_gmc.py`` on the shared MOT17 frames):
+
+    - `downscale`: compute on the grayscale image shrunk by this factor (INTER_AREA); the warp is converted
+      back to full-resolution pixels. None (default) picks ``auto_downscale(width)``: 2 for 640x480, 4 for
+      1920x1080: 3-10 ms of CPU per frame at 640x480 and 8-15 ms at 1080p (one thread, this 2-core CPU).
+      On the MOT17 1080p frames factor 2 instead of 4 cost ~4x the time for < 0.5 px better agreement.
+    - `warp_mode`: ``"euclidean"`` (default: rotation + translation, the paper's/Tracktor's choice),
+      ``"translation"`` or ``"affine"``. Euclidean has no zoom; on MOT17 it agreed better with the reference
+      than affine (whose extra freedom fits parallax and shear), see the benchmark.
+    - `max_iter`, `eps`: ECC termination (iterations, correlation increment); 100 / 1e-5 as in Tracktor.
+      Fewer/looser changed nothing measurable on MOT17, tighter only cost time.
+    - `gauss_filt_size`: the Gaussian blur ECC applies to both images (odd). 3 agreed with the reference
+      0.05-0.2 px better than OpenCV's default 5 on every MOT17 sequence at the same speed (the INTER_AREA
+      downscale already smooths); synthetic shifts up to 40 px (640x480) / 120 px (1080p) still converge.
+    - `mask_boxes`: exclude the boxes passed to `estimate` (and those of the previous frame) from the
+      alignment, so that walking people do not drag the estimate. On by default: on the static-camera
+      sequences, where the truth is the identity, it cut the median error from 1.2 to 0.1 px (TUD-Campus)
+      and 0.2 to 0.03 px (MOT17-02); on moving cameras it moved ECC 0-0.4 px away from the GMC reference,
+      which was itself estimated without masking people. Without boxes nothing is masked.
+    - `min_correlation`: a result whose final correlation coefficient is below this counts as a failure.
+      ECC often "converges" to a wrong warp without raising when the motion is too large; on the MOT17 and
+      TUD frames real pairs reach 0.94-0.999 while such false optima scored 0.27-0.66. 0 disables the check.
+
+    A failure (cv2.error, a non-finite warp, or a correlation below `min_correlation`) returns the identity
+    and increments `failures`; `calls` counts every `estimate` call (the first one included).
+    """
+
+    def __init__(self, downscale: float | None = None, warp_mode: str = "euclidean", max_iter: int = 100,
+                 eps: float = 1e-5, gauss_filt_size: int = 3, mask_boxes: bool = True,
+                 min_correlation: float = 0.7) -> None:
+        if warp_mode not in _WARP_MODES:
+            raise ValueError(f"warp_mode must be one of {sorted(_WARP_MODES)}, got {warp_mode!r}")
+        if downscale is not None and not downscale >= 1:
+            raise ValueError(f"downscale must be >= 1 or None (automatic), got {downscale}")
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+        if gauss_filt_size < 1 or gauss_filt_size % 2 == 0:
+            raise ValueError(f"gauss_filt_size must be a positive odd integer, got {gauss_filt_size}")
+        self.downscale = downscale
+        self.warp_mode = warp_mode
+        self.max_iter = int(max_iter)
+        self.eps = float(eps)
+        self.gauss_filt_size = int(gauss_filt_size)
+        self.mask_boxes = bool(mask_boxes)
+        self.min_correlation = float(min_correlation)
+        self.calls = 0
+        self.failures = 0
+        self.last_correlation: float | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame (start of a new sequence); the next `estimate` returns the identity."""
+        self._prev: np.ndarray | None = None
+        self._prev_mask: np.ndarray | None = None
+        self._full_shape: tuple[int, int] | None = None
+        self._small_size: tuple[int, int] | None = None  # (width, height) of the working image
+
+    @property
+    def effective_downscale(self) -> tuple[float, float] | None:
+        """(sx, sy) full-resolution pixels per working pixel, once a frame has been seen."""
+        if self._full_shape is None or self._small_size is None:
+            return None
+        (h, w), (ws, hs) = self._full_shape, self._small_size
+        return w / ws, h / hs
+
+    def _prepare(self, frame: np.ndarray) -> np.ndarray:
+        gray = _to_gray(frame)
+        h, w = gray.shape
+        if self._full_shape != (h, w):
+            d = auto_downscale(w) if self.downscale is None else float(self.downscale)
+            self._small_size = (max(1, round(w / d)), max(1, round(h / d)))
+            if self._full_shape is not None:  # the frame size changed: the old frame cannot be aligned
+                self._prev = None
+                self._prev_mask = None
+            self._full_shape = (h, w)
+        if self._small_size == (w, h):
+            # kept as the next template: never alias a buffer the caller may overwrite
+            return gray.copy() if np.shares_memory(gray, np.asarray(frame)) else gray
+        return cv2.resize(gray, self._small_size, interpolation=cv2.INTER_AREA)
+
+    def _mask(self, boxes: np.ndarray | None) -> np.ndarray | None:
+        if not self.mask_boxes or boxes is None:
+            return None
+        boxes = np.asarray(boxes, dtype=np.float64)
+        if boxes.size == 0:
+            return None
+        if boxes.ndim != 2 or boxes.shape[1] != 4:
+            raise ValueError(f"boxes must have shape (N, 4) as x1, y1, x2, y2, got {boxes.shape}")
+        sx, sy = self.effective_downscale
+        ws, hs = self._small_size
+        # full-resolution pixel x covers working pixel (x + 0.5) / sx - 0.5; round outwards
+        x1 = np.clip(np.floor((boxes[:, 0] + 0.5) / sx - 0.5), 0, ws).astype(int)
+        y1 = np.clip(np.floor((boxes[:, 1] + 0.5) / sy - 0.5), 0, hs).astype(int)
+        x2 = np.clip(np.ceil((boxes[:, 2] + 0.5) / sx - 0.5) + 1, 0, ws).astype(int)
+        y2 = np.clip(np.ceil((boxes[:, 3] + 0.5) / sy - 0.5) + 1, 0, hs).astype(int)
+        mask = np.full((hs, ws), 255, dtype=np.uint8)
+        for a, b, c, d in zip(x1, y1, x2, y2):
+            mask[b:d, a:c] = 0
+        if np.count_nonzero(mask) < 0.1 * mask.size:  # boxes cover (almost) everything: masking would starve ECC
+            return None
+        return mask
+
+    def _to_full(self, W: np.ndarray) -> np.ndarray:
+        """Warp between working images -> warp between full-resolution images.
+
+        cv2.resize maps working pixel u to full pixel ``x = S u + c`` with ``c = (S - 1) / 2`` (pixel
+        centres), so ``A = [S L S^-1 | S t + c - S L S^-1 c]``.
+        """
+        sx, sy = self.effective_downscale
+        S = np.array([sx, sy])
+        c = (S - 1.0) / 2.0
+        L = W[:, :2] * S[:, None] / S[None, :]
+        t = S * W[:, 2] + c - L @ c
+        return np.concatenate([L, t[:, None]], axis=1)
+
+    def estimate(self, frame_bgr: np.ndarray, boxes: np.ndarray | None = None) -> np.ndarray:
+        """Warp (2, 3) float64 from the frame given in the previous call to this one (identity the first time).
+
+        `boxes` are this frame's detections as (N, 4) ``x1, y1, x2, y2`` full-resolution pixels; they are
+        only used with ``mask_boxes=True``.
+        """
+        self.calls += 1
+        self.last_correlation = None
+        small = self._prepare(frame_bgr)
+        mask = self._mask(boxes)
+        prev, prev_mask = self._prev, self._prev_mask
+        self._prev, self._prev_mask = small, mask  # the next frame is aligned to this one, whatever happens
+        if prev is None:
+            return identity_warp()
+
+        W = np.eye(2, 3, dtype=np.float32)
+        criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, self.max_iter, self.eps)
+        mode = _WARP_MODES[self.warp_mode]
+        try:
+            if _HAVE_TEMPLATE_MASK and (mask is not None or prev_mask is not None):
+                ones = None
+                if mask is None or prev_mask is None:
+                    ones = np.full(small.shape, 255, dtype=np.uint8)
+                cc, W = cv2.findTransformECCWithMask(prev, small, prev_mask if prev_mask is not None else ones,
+                                                     mask if mask is not None else ones, W, mode, criteria,
+                                                     self.gauss_filt_size)
+            else:
+                cc, W = cv2.findTransformECC(prev, small, W, mode, criteria, mask, self.gauss_filt_size)
+        except cv2.error:
+            self.failures += 1
+            return identity_warp()
+        self.last_correlation = float(cc)
+        W = np.asarray(W, dtype=np.float64)
+        if not np.isfinite(W).all() or not math.isfinite(cc) or cc < self.min_correlation:
+            self.failures += 1
+            return identity_warp()
+        return self._to_full(W)
+
+
+# ---------------------------------------------------------------------------------------------- stages
+
+class NoCameraMotion(CameraStage[NoParams]):
     """No camera motion: identity warp (static cameras, or motion stages that ignore the camera)."""
 
     name = "none"
@@ -39,22 +262,20 @@ class EccParams:
                                         "(identity returned); 0 disables the check", ge=0.0, le=1.0)
 
 
-class EccCamera(CameraStage):
+class EccCamera(CameraStage[EccParams]):
     """Frame-to-frame camera warp by ECC maximisation (cv2.findTransformECC); identity on failure."""
 
     name = "ecc"
     Params = EccParams
     needs_images = True
 
-    def __init__(self, params: EccParams, sequence) -> None:
-        super().__init__(params, sequence)
-        from mifkit.camera.ecc import EccCameraMotion
-
+    @classmethod
+    def check(cls, params: EccParams) -> None:
         if params.gauss_filt_size % 2 == 0:
-            from mifkit.errors import MifkitError
+            raise MifkitError(f"expected an odd number, got {params.gauss_filt_size}", key="gauss_filt_size")
 
-            raise MifkitError(f"expected an odd number, got {params.gauss_filt_size}",
-                              key="camera.params.gauss_filt_size")
+    def __init__(self, params: EccParams, sequence: SequenceInfo) -> None:
+        super().__init__(params, sequence)
         self.ecc = EccCameraMotion(downscale=params.downscale, warp_mode=params.warp_mode,
                                    max_iter=params.max_iter, eps=params.eps,
                                    gauss_filt_size=params.gauss_filt_size, mask_boxes=params.mask_detections,

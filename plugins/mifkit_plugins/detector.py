@@ -35,7 +35,7 @@ class FileDetectorParams:
                                                                    "then by the first line")
 
 
-class FileDetector(DetectorStage):
+class FileDetector(DetectorStage[FileDetectorParams]):
     """Detections read from a file (MOT det.txt, CSV, JSON lines), looked up by frame number."""
 
     name = "file"
@@ -171,7 +171,7 @@ def _shape_text(shape: list) -> str:
     return "(" + ", ".join(str(d) if isinstance(d, int) else "?" for d in shape) + ")"
 
 
-class OnnxDetector(DetectorStage):
+class OnnxDetector(DetectorStage[OnnxParams]):
     """YOLOv8 / YOLOX style ONNX model on onnxruntime (CPU): letterbox, person class, NMS."""
 
     name = "onnx"

@@ -168,7 +168,7 @@ class HogParams:
     max_levels: int = param(64, "at most this many pyramid levels", ge=1)
 
 
-class HogDetector(DetectorStage):
+class HogDetector(DetectorStage[HogParams]):
     """HOG + linear SVM people detector (OpenCV's default people model); weak, needs no weights."""
 
     name = "hog"

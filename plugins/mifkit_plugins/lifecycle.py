@@ -33,7 +33,7 @@ class LifecycleParams:
         "state", "box written for a matched track: the motion estimate after update, or the detection")
 
 
-class DefaultLifecycle(LifecycleStage):
+class DefaultLifecycle(LifecycleStage[LifecycleParams]):
     """Tentative -> confirmed after min_hits; lost up to max_age; short trajectories removed."""
 
     name = "default"

@@ -19,12 +19,13 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
-from mifkit.params import param
+from mifkit.errors import MifkitError
+from mifkit.params import NoParams, param
 from mifkit.plugins import hookimpl
-from mifkit.stages import Detections, Embeddings, Frame, ReIDStage
+from mifkit.stages import Detections, Embeddings, Frame, ReIDStage, SequenceInfo
 
 
-class NoReID(ReIDStage):
+class NoReID(ReIDStage[NoParams]):
     """No appearance model: tracking by motion alone."""
 
     name = "none"
@@ -73,22 +74,23 @@ def clear_cache() -> None:
         _CACHE.clear()
 
 
-class _ExtractorReID(ReIDStage):
+class _ExtractorReID(ReIDStage[ReIDParams]):
     model: ClassVar[str] = ""
     Params = ReIDParams
     needs_images = True
 
-    def __init__(self, params: ReIDParams, sequence) -> None:
+    @classmethod
+    def check(cls, params: ReIDParams) -> None:
+        if params.input_size is not None and min(params.input_size) < 16:
+            raise MifkitError(f"input_size must be at least 16 x 16 pixels, got {list(params.input_size)}",
+                              key="input_size")
+
+    def __init__(self, params: ReIDParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
         if params.num_threads is not None:
             import torch
 
             torch.set_num_threads(int(params.num_threads))
-        if params.input_size is not None and min(params.input_size) < 16:
-            from mifkit.errors import MifkitError
-
-            raise MifkitError(f"input_size must be at least 16 x 16 pixels, got {list(params.input_size)}",
-                              key="reid.params.input_size")
         self.extractor = get_extractor(self.model, params.weights, params.device, params.batch_size,
                                        params.input_size)
         self.crops = 0

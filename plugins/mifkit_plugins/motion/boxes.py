@@ -9,17 +9,20 @@ Neither has a motion distance: associations fall back to box overlap.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import cv2
 import numpy as np
 
-from mifkit.params import param
+from mifkit.geometry import warp_boxes
+from mifkit.params import NoParams, param
 from mifkit.stages import Frame, MotionStage, TrackColumns
 
-from .warp import warp_box_states
+
+BoxP = TypeVar("BoxP")
 
 
-class _BoxMotion(MotionStage):
+class _BoxMotion(MotionStage[BoxP]):
     distance_dof = 4
 
     def init_state(self, boxes: np.ndarray, frame: Frame) -> TrackColumns:
@@ -32,7 +35,7 @@ class _BoxMotion(MotionStage):
         state["box"][rows] = boxes
 
 
-class EccMotion(_BoxMotion):
+class EccMotion(_BoxMotion[NoParams]):
     """Camera motion only: each track's box is carried by the frame's warp (no pedestrian motion)."""
 
     name = "ecc"
@@ -40,7 +43,7 @@ class EccMotion(_BoxMotion):
 
     def predict(self, state: TrackColumns, frame: Frame) -> None:
         if frame.camera_warp is not None:
-            state["box"] = warp_box_states(state["box"], frame.camera_warp)
+            state["box"] = warp_boxes(state["box"], frame.camera_warp)
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,7 @@ class EgoParams:
                                      "directions the epipolar lines leave free (e.g. along the lines)", gt=0.0)
 
 
-class EgoMotion(_BoxMotion):
+class EgoMotion(_BoxMotion[EgoParams]):
     """Eq. 1 baseline: fundamental matrix from tracked corners, boxes moved onto the epipolar lines."""
 
     name = "ego"

@@ -14,17 +14,16 @@ each prior is a single (8, 8) matrix ``G = J F`` and offset ``b`` shared by ever
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 
 from mifkit.params import param
-from mifkit.stages import Candidates, Detections, Frame, MotionStage, TrackColumns
+from mifkit.stages import Candidates, Detections, Frame, MotionStage, SequenceInfo, TrackColumns
 
-from .kalman_core import (NDIM, BatchKalman, boxes_to_z, expand_compact, initiate_compact, innovation_compact,
-                          mahalanobis_compact, predict_compact, similarity_scale, state_to_boxes, transition,
-                          update_compact)
-from .warp import intension, state_warp, warped_transition
+from .kalman_core import (NDIM, BatchKalman, CompactCovariance, CovarianceBackend, FullCovariance, boxes_to_z,
+                          expand_compact, state_to_boxes)
+from .warp import intension
 
 
 @dataclass(frozen=True)
@@ -41,27 +40,38 @@ class KalmanParams:
     init_position_factor: float = param(2.0, "initial position std of a new track = this x std_position", gt=0.0)
 
 
-class KalmanMotion(MotionStage):
+KalmanP = TypeVar("KalmanP", bound=KalmanParams)
+
+
+class KalmanMotion(MotionStage[KalmanP]):
     """Constant-velocity Kalman filter with fading memory over [cx, cy, w, h] and their velocities."""
 
     name = "kalman"
     Params = KalmanParams
     distance_dof = 4
 
-    def __init__(self, params: KalmanParams, sequence) -> None:
+    def __init__(self, params: KalmanP, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
         self.kf = BatchKalman(params.dt, params.alpha, params.std_position, params.std_velocity,
                               params.std_measurement, params.std_init_velocity, params.init_position_factor)
         # Compact covariance form (see kalman_core): exact while every warp is a similarity; the first
         # other warp switches this sequence's tracks to the full 8x8 filter.
-        self.compact = True
+        self.backend: CovarianceBackend = CompactCovariance(self.kf)
         self._S: np.ndarray | None = None  # this frame's S^-1 (full) or scalar s (compact), per track
 
+    @property
+    def compact(self) -> bool:
+        return self.backend.compact
+
+    def use_full_covariance(self, state: TrackColumns | None = None) -> None:
+        """Switch to the full 8x8 backend (for good), expanding the covariances in `state`."""
+        if self.backend.compact:
+            self.backend = FullCovariance(self.kf)
+            if state is not None:
+                state["cov"] = expand_compact(state["cov"])
+
     def init_state(self, boxes: np.ndarray, frame: Frame) -> TrackColumns:
-        if self.compact:
-            mean, cov = initiate_compact(self.kf, boxes)
-        else:
-            mean, cov = self.kf.initiate(boxes)
+        mean, cov = self.backend.initiate(boxes)
         return {"mean": mean, "cov": cov}
 
     def prior_model(self, frame: Frame) -> tuple[float, np.ndarray | None]:
@@ -71,25 +81,9 @@ class KalmanMotion(MotionStage):
     def predict(self, state: TrackColumns, frame: Frame) -> None:
         step, A = self.prior_model(frame)
         self._S = None
-        if A is None:
-            F = self.kf.F if step == self.params.dt else transition(step)
-            if self.compact:
-                state["mean"], state["cov"] = predict_compact(self.kf, state["mean"], state["cov"], F, None, step, 1.0)
-            else:
-                state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], F)
-            return
-        scale = similarity_scale(A)
-        if scale is None and self.compact:
-            self.compact = False
-            state["cov"] = expand_compact(state["cov"])
-        G, b = warped_transition(A, step)  # warp(F s) = J F s + b
-        if self.compact:
-            state["mean"], state["cov"] = predict_compact(self.kf, state["mean"], state["cov"], G, b, step,
-                                                          scale * scale)
-        else:  # J (alpha F P F^T + Q) J^T = alpha G P G^T + J Q J^T
-            J, _ = state_warp(A)
-            state["mean"], state["cov"] = self.kf.predict(state["mean"], state["cov"], G, b,
-                                                          J @ self.kf.Q_unit @ J.T)
+        if A is not None and not self.backend.handles(A):
+            self.use_full_covariance(state)
+        state["mean"], state["cov"] = self.backend.predict(state["mean"], state["cov"], step, A)
 
     def boxes(self, state: TrackColumns) -> np.ndarray:
         return state_to_boxes(state["mean"])
@@ -97,36 +91,26 @@ class KalmanMotion(MotionStage):
     def _innovation(self, state: TrackColumns) -> np.ndarray:
         S = self._S
         if S is None or S.shape[0] != state["mean"].shape[0]:
-            if self.compact:
-                S = innovation_compact(self.kf, state["mean"], state["cov"])
-            else:
-                S = self.kf.innovation_inverse(state["mean"], state["cov"])
-            self._S = S
+            S = self._S = self.backend.innovation(state["mean"], state["cov"])
         return S
 
     def distance(self, state: TrackColumns, candidates: Candidates, detections: Detections) -> np.ndarray:
         z = boxes_to_z(detections.boxes[candidates.det_idx])
-        S = self._innovation(state)
-        if self.compact:
-            return mahalanobis_compact(S, state["mean"], candidates.track_idx, z)
-        return self.kf.mahalanobis_with(S, state["mean"], candidates.track_idx, z)
+        return self.backend.mahalanobis(self._innovation(state), state["mean"], candidates.track_idx, z)
 
     def update(self, state: TrackColumns, rows: np.ndarray, boxes: np.ndarray, frame: Frame) -> None:
         S = self._innovation(state)[rows]
-        if self.compact:
-            mean, cov = update_compact(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S)
-        else:
-            mean, cov = self.kf.update(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S)
+        mean, cov = self.backend.update(state["mean"][rows], state["cov"][rows], boxes_to_z(boxes), S)
         state["mean"][rows] = mean
         state["cov"][rows] = cov
         self._S = None  # the matched tracks' posteriors changed
 
     def full_covariance(self, state: TrackColumns) -> np.ndarray:
         """(T, 8, 8) covariance whatever the internal form (for tests and inspection)."""
-        return expand_compact(state["cov"]) if self.compact else state["cov"]
+        return self.backend.full(state["cov"])
 
 
-class KalmanEccMotion(KalmanMotion):
+class KalmanEccMotion(KalmanMotion[KalmanP]):
     """Kalman+ECC (Eq. 2): Kalman predict, then the camera warp applied to the state and its covariance."""
 
     name = "kalman_ecc"
@@ -146,13 +130,13 @@ class MIParams(KalmanParams):
     ic_max: float = param(2.0, "upper clip of the intension Ic (2 = its natural maximum: no clipping)", ge=0.0)
 
 
-class MIMotion(KalmanEccMotion):
+class MIMotion(KalmanEccMotion[MIParams]):
     """Motion integration (Eq. 3-4): transition coupling position to velocity by (dt + Ic), then the warp."""
 
     name = "mi"
     Params = MIParams
 
-    def __init__(self, params: MIParams, sequence) -> None:
+    def __init__(self, params: MIParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
         self.ic_sum = 0.0
         self.ic_count = 0

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .warp import state_warp, warped_transition
+
 NDIM = 4
 SDIM = 2 * NDIM
 _DIAG8 = np.arange(SDIM)
@@ -134,15 +136,6 @@ class BatchKalman:
             new_cov[:, _DIAG8, _DIAG8] += h2[:, None] * self.q_unit
         else:
             new_cov += h2[:, None, None] * Q_unit
-        return new_mean, new_cov
-
-    def predict_per_track(self, mean: np.ndarray, cov: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Like `predict` with a (T, 8, 8) transition per track."""
-        h2 = self._h2(mean)
-        new_mean = np.einsum("tij,tj->ti", G, mean)
-        new_cov = G @ cov @ np.swapaxes(G, 1, 2)
-        new_cov *= self.alpha
-        new_cov[:, _DIAG8, _DIAG8] += h2[:, None] * self.q_unit
         return new_mean, new_cov
 
     def innovation(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -267,3 +260,96 @@ def similarity_scale(A: np.ndarray, tol: float = 1e-12) -> float | None:
     if abs(a00 - a11) <= tol and abs(a01 + a10) <= tol:
         return float(np.hypot(a00, a10))
     return None
+
+
+# ---------------------------------------------------------------------------- the two backends
+#
+# One interface over the two covariance forms, so a motion stage never branches on the form: it asks
+# its backend, and swaps the compact backend for the full one (`expand_compact` on the stored
+# covariances) at the first warp the compact form cannot represent.
+
+
+class CompactCovariance:
+    """(T, 3) shared 2x2 blocks: exact while every warp is a similarity (see above); the fast form."""
+
+    compact = True
+
+    def __init__(self, kf: BatchKalman) -> None:
+        self.kf = kf
+
+    @staticmethod
+    def handles(A: np.ndarray) -> bool:
+        return similarity_scale(A) is not None
+
+    def initiate(self, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return initiate_compact(self.kf, boxes)
+
+    def predict(self, mean: np.ndarray, cov: np.ndarray, step: float,
+                A: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Prior: position += step * velocity, then the warp `A` (None: no warp)."""
+        kf = self.kf
+        if A is None:
+            return predict_compact(kf, mean, cov, kf.F if step == kf.dt else transition(step), None, step, 1.0)
+        scale = similarity_scale(A)
+        G, b = warped_transition(A, step)  # warp(F s) = J F s + b
+        return predict_compact(kf, mean, cov, G, b, step, scale * scale)  # type: ignore[operator]
+
+    def innovation(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """(T,) scalar s of S = s I4."""
+        return innovation_compact(self.kf, mean, cov)
+
+    @staticmethod
+    def mahalanobis(S: np.ndarray, mean: np.ndarray, track_idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return mahalanobis_compact(S, mean, track_idx, z)
+
+    @staticmethod
+    def update(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return update_compact(mean, cov, z, S)
+
+    @staticmethod
+    def full(cov: np.ndarray) -> np.ndarray:
+        return expand_compact(cov)
+
+
+class FullCovariance:
+    """(T, 8, 8) covariances: exact for any warp (affine, anisotropic)."""
+
+    compact = False
+
+    def __init__(self, kf: BatchKalman) -> None:
+        self.kf = kf
+
+    @staticmethod
+    def handles(A: np.ndarray) -> bool:
+        return True
+
+    def initiate(self, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.kf.initiate(boxes)
+
+    def predict(self, mean: np.ndarray, cov: np.ndarray, step: float,
+                A: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Prior: position += step * velocity, then the warp `A` (None: no warp)."""
+        kf = self.kf
+        if A is None:
+            return kf.predict(mean, cov, kf.F if step == kf.dt else transition(step))
+        G, b = warped_transition(A, step)
+        J, _ = state_warp(A)  # J (alpha F P F^T + Q) J^T = alpha G P G^T + J Q J^T
+        return kf.predict(mean, cov, G, b, J @ kf.Q_unit @ J.T)
+
+    def innovation(self, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+        """(T, 4, 4) S^-1."""
+        return self.kf.innovation_inverse(mean, cov)
+
+    @staticmethod
+    def mahalanobis(S: np.ndarray, mean: np.ndarray, track_idx: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return BatchKalman.mahalanobis_with(S, mean, track_idx, z)
+
+    def update(self, mean: np.ndarray, cov: np.ndarray, z: np.ndarray, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.kf.update(mean, cov, z, S)
+
+    @staticmethod
+    def full(cov: np.ndarray) -> np.ndarray:
+        return cov
+
+
+CovarianceBackend = CompactCovariance | FullCovariance

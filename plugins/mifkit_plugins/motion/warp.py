@@ -7,7 +7,7 @@ A warp ``A = [L | t]`` (2x3, previous frame -> current frame, full-resolution pi
     size     w' = sx w,  h' = sy h     (sx, sy: stretch of the image x / y axes = column norms of L)
     velocity v_c' = L v_c,  v_w' = sx v_w,  v_h' = sy v_h
 
-which is the box convention of `mifkit.camera.ecc.warp_boxes` (centre warped, axis-aligned box scaled by
+which is the box convention of `mifkit.geometry.warp_boxes` (centre warped, axis-aligned box scaled by
 the axis stretches). The map is affine in the state, ``s' = J s + b`` with ``J = diag(L, sx, sy, L, sx, sy)``
 and ``b = [t, 0, ..., 0]``, so the covariance transforms exactly as ``J P J^T``.
 """
@@ -60,20 +60,6 @@ def warped_transition(A: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarra
     ])
     b = np.array([tx, ty, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     return G, b
-
-
-def warp_box_states(boxes: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """(N, 4) x1, y1, x2, y2 boxes moved by `A` (same convention as the state warp)."""
-    L = A[:, :2]
-    sx = math.hypot(L[0, 0], L[1, 0])
-    sy = math.hypot(L[0, 1], L[1, 1])
-    c = 0.5 * (boxes[:, 0:2] + boxes[:, 2:4])
-    half = 0.5 * (boxes[:, 2:4] - boxes[:, 0:2]) * (sx, sy)
-    c = c @ L.T + A[:, 2]
-    out = np.empty_like(boxes, dtype=np.float64)
-    out[:, 0:2] = c - half
-    out[:, 2:4] = c + half
-    return out
 
 
 def intension(A: np.ndarray, translation: str = "pixels", width: float = 1.0, height: float = 1.0) -> float:

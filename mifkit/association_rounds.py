@@ -1,0 +1,46 @@
+"""Association pieces shared by several association stages (`mif` and `mift`).
+
+The chi-square gate on a squared Mahalanobis distance, and ByteTrack's second round (low-score
+detections for the tracks matched in the previous frame that the first round left free). Both
+stages call these, so the two trackers cannot drift apart on what the round means or which solver
+it uses.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.special import chdtri  # imported here, not in the frame loop (scipy.stats takes seconds)
+
+from mifkit.assignment import solve_checked
+from mifkit.stages import AssociationInput
+
+__all__ = ["chi2_gate", "low_score_round"]
+
+_EMPTY = np.zeros(0, dtype=np.intp)
+
+
+@lru_cache(maxsize=None)
+def chi2_gate(dof: int, probability: float) -> float:
+    """Inverse chi-square CDF: the squared-Mahalanobis threshold that keeps `probability` of true matches."""
+    return float(chdtri(dof, 1.0 - probability))
+
+
+def low_score_round(problem: AssociationInput, iou: np.ndarray, pair_high: np.ndarray, free_tracks: np.ndarray,
+                    min_iou: float) -> tuple[np.ndarray, np.ndarray]:
+    """ByteTrack's second round: low-score detections x still-free tracks matched in the previous frame.
+
+    `iou` and `pair_high` (is the pair's detection high-score) are per candidate pair, `free_tracks`
+    (T,) marks the tracks earlier rounds left unmatched. Cost 1 - IoU, pairs below `min_iou` are
+    impossible. Returns matched (track rows, detection indices), sorted by track."""
+    c = problem.candidates
+    t_idx = c.track_idx
+    # time_since_update counts from the previous frame: 1 = matched there (after this frame's predict)
+    recent = free_tracks & (problem.tracks.time_since_update <= 1)
+    allowed = ~pair_high & (iou >= min_iou) & recent[t_idx]
+    sel = allowed.nonzero()[0]
+    if len(sel) == 0:
+        return _EMPTY, _EMPTY
+    # candidate pairs: distinct and sorted; 1 - iou <= 1 - min_iou follows from iou >= min_iou
+    return solve_checked(t_idx[sel], c.det_idx[sel], 1.0 - iou[sel], 1.0 - min_iou)
