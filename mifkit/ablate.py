@@ -145,7 +145,7 @@ def _image_problem(pipeline, registry, data: Path) -> str | None:
 
 def run_ablation(ablation: Ablation, data: Path, out: Path, *, gt: Path | None = None,
                  camera_motion: Path | None = None, jobs: int = 1, progress: bool = False,
-                 registry=None) -> list[RowResult]:
+                 registry=None, executor=None) -> list[RowResult]:
     from mifkit.config import resolve_pipeline
     from mifkit.evaluation import evaluate
     from mifkit.plugins import build_registry
@@ -170,7 +170,8 @@ def run_ablation(ablation: Ablation, data: Path, out: Path, *, gt: Path | None =
             continue
         row_out = out / _slug(row.label)
         try:
-            seq_results = run(pipeline, registry, data, row_out, options, jobs=jobs, overrides=row.overrides)
+            seq_results = run(pipeline, registry, data, row_out, options, jobs=jobs, overrides=row.overrides,
+                              executor=executor)
         except MifkitError as err:
             res.note = f"not run: {err}"
             continue
@@ -236,8 +237,11 @@ def cmd_ablate(args) -> int:
     if args.jobs < 1:
         raise MifkitError(f"expected a positive number of jobs, got {args.jobs}", key="--jobs")
     out = Path(args.out)
+    from mifkit.executors import make_executor
+
+    executor = make_executor(args.executor, jobs=args.jobs, ray_address=args.ray_address)
     results = run_ablation(ablation, data, out, gt=Path(args.gt) if args.gt else None, camera_motion=cm,
-                           jobs=args.jobs, progress=not args.quiet)
+                           jobs=args.jobs, progress=not args.quiet, executor=executor)
     md, cs = write_tables(results, out, ablation.name)
     sys.stdout.write(format_markdown(results))
     print(f"wrote {md} and {cs}")
@@ -263,6 +267,9 @@ def register(subparsers) -> None:
     p.add_argument("--gt", help="ground-truth folder (default: --data)")
     p.add_argument("--camera-motion", help="folder of GMC-<seq>.txt camera-motion files")
     p.add_argument("--jobs", type=int, default=1, help="sequences tracked (and evaluated) in parallel")
+    from mifkit.executors import add_executor_options
+
+    add_executor_options(p)
     p.add_argument("--out", required=True, help="folder for the per-row results and the table")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--report", action="store_true",

@@ -65,15 +65,18 @@ class Dimension:
     def distribution(self):
         import optuna
 
+        if self.kind == "categorical":
+            return optuna.distributions.CategoricalDistribution(self.choices)
+        low, high = self.low, self.high
+        assert low is not None and high is not None  # set for every numeric range
         if self.kind == "int":
-            return optuna.distributions.IntDistribution(self.low, self.high, log=self.log, step=self.step or 1)
-        if self.kind == "float":
-            return optuna.distributions.FloatDistribution(self.low, self.high, log=self.log, step=self.step)
-        return optuna.distributions.CategoricalDistribution(self.choices)
+            return optuna.distributions.IntDistribution(int(low), int(high), log=self.log, step=int(self.step or 1))
+        return optuna.distributions.FloatDistribution(float(low), float(high), log=self.log,
+                                                      step=None if self.step is None else float(self.step))
 
     def record(self) -> dict:
         """Plain data for the study's settings (a resumed study must search the same space)."""
-        out = {k: v for k, v in dataclasses.asdict(self).items() if v not in (None, False, ())}
+        out = {k: v for k, v in dataclasses.asdict(self).items() if v is not None and v is not False and v != ()}
         if self.choices:
             out["choices"] = list(self.choices)
         return out
@@ -185,10 +188,11 @@ def load_space(path: str | Path, pipeline, registry, base_overrides: list[str] |
                 hint = f"; did you mean '{close[0]}'?" if close else ""
                 raise fail(f"unknown range key; allowed: {', '.join(RANGE_KEYS)}{hint}", *where, k)
         ptype, literal = _param_type(get_type_hints(type(declared))[parts[-1]])
-        dim = _dimension(dotted, spec, ptype, literal, lambda m, *k: fail(m, *where, *k))
+        dim = _dimension(dotted, spec, ptype, literal, lambda m, *k, at=where: fail(m, *at, *k))
         for value in (dim.choices if dim.kind == "categorical" else (dim.low, dim.high)):
             try:  # the stage's own validation: type and bounds of the parameter
-                resolve_pipeline(pipeline.source, registry, list(base_overrides or []) + [f"{dotted}={yaml_value(value)}"])
+                overrides = list(base_overrides or []) + [f"{dotted}={yaml_value(value)}"]
+                resolve_pipeline(pipeline.source, registry, overrides)
             except MifkitError as err:
                 raise fail(f"{value!r} is not a valid value: {err.message}", *where) from None
         dims.append(dim)
@@ -203,6 +207,7 @@ def _dimension(dotted: str, spec: dict, ptype: str, literal: tuple, fail) -> Dim
         if not integer and not (isinstance(value, (int, float)) and not isinstance(value, bool)
                                 and math.isfinite(value)):
             raise fail(f"expected a finite number, got {value!r}", name)
+        assert value is not None
         return value if integer else float(value)
 
     if "choices" in spec:
@@ -420,8 +425,8 @@ def tune(setup: TuneSetup) -> TuneResult:
                 study.tell(trial, figures["train_mean"])
                 completed.append(study.trials[trial.number])
                 if bar is not None:
-                    best = max if direction == "maximize" else min
-                    bar.set_postfix({f"best {setup.metric}": f"{best(t.value for t in completed):.2f}"})
+                    pick = max if direction == "maximize" else min
+                    bar.set_postfix({f"best {setup.metric}": f"{pick(float(t.value) for t in completed):.2f}"})
                     bar.update(1)
         finally:
             if bar is not None:
@@ -579,8 +584,8 @@ def _plots(out: Path, rows, space: SearchSpace, metric: str, direction: str, com
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.ticker
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from mifkit.io.atomic import atomic_write_bytes
 
@@ -628,7 +633,7 @@ def _importances(completed, space: SearchSpace, direction: str) -> dict[str, flo
 
     if len(completed) < 3:
         return None
-    study = optuna.create_study(direction=direction)
+    study = optuna.create_study(direction="maximize" if direction == "maximize" else "minimize")
     study.add_trials(completed)
     try:
         found = get_param_importances(study, evaluator=PedAnovaImportanceEvaluator(),

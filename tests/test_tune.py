@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import DATA, MINI_SEQ
+from helpers import DATA, MINI_SEQ
 from mifkit.errors import MifkitError
 
 pytest.importorskip("optuna", reason="mifkit[tune] not installed (scripts/setup.sh installs it)")
@@ -108,6 +108,13 @@ def test_resume_continues_the_study_as_if_uninterrupted(cli, setup_files, tmp_pa
     base, space = setup_files
     assert cli(*tune_args(base, space, tmp_path / "resumed", 2))[0] == 0
     assert len(read_csv(tmp_path / "resumed" / "trials.csv")) == 2
+    # a trial a killed run left running: marked failed on resume, its proposal made again
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    storage = JournalStorage(JournalFileBackend(str(tmp_path / "resumed" / "study.journal")))
+    optuna.load_study(study_name="mifkit-tune", storage=storage).ask()
     assert cli(*tune_args(base, space, tmp_path / "resumed", 4))[0] == 0
     assert cli(*tune_args(base, space, tmp_path / "once", 4))[0] == 0
     for name in ("trials.csv", "best.yaml", "summary.md", "history.png"):
@@ -230,3 +237,34 @@ def test_missing_extra_names_the_install_command(cli, setup_files, tmp_path, mon
     monkeypatch.setitem(sys.modules, "ray", None)
     err = _one_line_error(cli, "run", "kalman", "--data", MINI_SEQ, "--out", tmp_path / "o", "--executor", "ray")
     assert "pip install 'mifkit[tune]'" in err
+
+
+def test_ablate_on_ray_writes_the_same_rows(cli, tmp_path, ray_cluster):
+    gmc = DATA / "motion" / "gmc"
+    (tmp_path / "base.yaml").write_text(BASE)
+    (tmp_path / "ab.yaml").write_text("name: tiny\nrows:\n  - {label: Kalman, pipeline: base.yaml}\n"
+                                      "  - {label: MI, pipeline: base.yaml, set: ['motion.use=mi']}\n")
+    tables = {}
+    for executor in ("local", "ray"):
+        code, _, err = cli("ablate", tmp_path / "ab.yaml", "--data", SEQS, "--camera-motion", gmc,
+                           "--out", tmp_path / executor, "--quiet", "--executor", executor)
+        assert code == 0, err
+        # every column but frames/s (a timing) is the same
+        tables[executor] = [r[:5] + r[6:] for r in csv.reader((tmp_path / executor / "tiny.csv").open())]
+    assert tables["local"] == tables["ray"] and len(tables["ray"]) == 3 and tables["ray"][2][4] != ""
+    for row in ("kalman", "mi"):
+        for f in (tmp_path / "local" / row).glob("*.txt"):
+            assert f.read_bytes() == (tmp_path / "ray" / row / f.name).read_bytes()
+
+
+def test_shipped_example_space_is_valid_for_mi():
+    from mifkit.config import resolve_pipeline
+    from mifkit.plugins import build_registry
+    from mifkit.tune import load_space
+
+    registry = build_registry()
+    space = load_space(DATA.parent.parent / "examples" / "tune" / "mi_space.yaml",
+                       resolve_pipeline("mi", registry), registry)
+    kinds = {d.key: d.kind for d in space.dims}
+    assert kinds["lifecycle.params.max_age"] == "int" and kinds["motion.params.alpha"] == "float"
+    assert kinds["association.params.second_round"] == "categorical"
