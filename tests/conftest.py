@@ -1,19 +1,12 @@
-"""Shared fixtures: paths to committed data and an in-process CLI runner."""
+"""Shared fixtures: an in-process CLI runner, one torch thread."""
 
 from __future__ import annotations
-
-import os
-from pathlib import Path
 
 import pytest
 
 from mifkit.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "tests" / "data"
-MINI_SEQ = DATA / "seq" / "MOT17-09-FRCNN-mini"
-BAD = DATA / "bad"
-SHARED_DATA = ROOT.parent / "shared" / "data"
+# Paths and helpers live in tests/helpers.py (tests import them from there); this file holds fixtures.
 
 
 @pytest.fixture
@@ -26,18 +19,6 @@ def cli(capsys):
         return code, captured.out, captured.err
 
     return run
-
-
-def needs_shared(path: Path) -> Path:
-    """Skip only when ../shared is not beside the repo at all (a fresh clone); where it is, the data
-    must be there and readable, so a broken copy fails instead of skipping silently."""
-    if not SHARED_DATA.parent.exists():
-        pytest.skip(f"../shared not beside the repo (needed: {path})")
-    if not path.exists():
-        pytest.fail(f"../shared exists but {path} is missing")
-    if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
-        pytest.fail(f"../shared exists but {path} is not readable")
-    return path
 
 
 @pytest.fixture

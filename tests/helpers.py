@@ -113,3 +113,23 @@ def run_case(case: dict, workdir: Path, out: Path) -> dict:
     values = {"sha256": hashlib.sha256(payload).hexdigest(), "rows": payload.count(b"\n")}
     values.update({k: round(float(scores[k]), 6) for k in SCORE_KEYS})
     return values
+
+
+# ------------------------------------------------------------------ committed and shared data
+
+BAD = DATA / "bad"
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def needs_shared(path: Path) -> Path:
+    """Skip only when ../shared is not beside the repo at all (a fresh clone); where it is, the data
+    must be there and readable, so a broken copy fails instead of skipping silently."""
+    import pytest
+
+    if not SHARED_DATA.parent.exists():
+        pytest.skip(f"../shared not beside the repo (needed: {path})")
+    if not path.exists():
+        pytest.fail(f"../shared exists but {path} is missing")
+    if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
+        pytest.fail(f"../shared exists but {path} is not readable")
+    return path

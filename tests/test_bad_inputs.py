@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from conftest import BAD, MINI_SEQ, ROOT
+from helpers import BAD, MINI_SEQ, ROOT
 
 KALMAN = ROOT / "pipelines" / "kalman.yaml"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import shutil
 
-from conftest import ROOT
+from helpers import ROOT
 
 TUD = ROOT / "examples" / "data" / "TUD-Campus"
 FRAMES = 12
@@ -46,7 +46,7 @@ def test_ecc_warps_are_cached_and_reused(cli, tmp_path):
 
 
 def test_motion_with_camera_needs_images_or_files(cli, tmp_path):
-    from conftest import MINI_SEQ
+    from helpers import MINI_SEQ
 
     code, _, err = cli("run", ROOT / "pipelines" / "mi.yaml", "--data", MINI_SEQ, "--out", tmp_path, "--quiet")
     assert code == 2 and "camera" in err and "--camera-motion" in err
@@ -102,7 +102,7 @@ def test_file_without_a_source_record_is_an_input_used_as_given(cli, tmp_path):
 def test_stale_cache_without_images_is_a_clear_error(tmp_path):
     """A camera stage that needs no images (a plugin's, say) cannot recompute a stale cache on a
     sequence without images: the error names the cache and its source record."""
-    from conftest import MINI_SEQ
+    from helpers import MINI_SEQ
     from mifkit.camera.files import camera_motion_filename, write_camera_motion, write_camera_source
     from mifkit.errors import MifkitError
     from mifkit.io.mot import read_seqinfo

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import ROOT
+from helpers import ROOT
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError
 from mifkit.plugins import build_registry

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from helpers import ROOT
 from mifkit.errors import MifkitError
 from mifkit.io.detections import check_frames, read_detection_file
 from mifkit.io.mot import read_detections

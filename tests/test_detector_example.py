@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import ROOT
+from helpers import ROOT
 from mifkit.plugins import build_registry
 from mifkit.stages import Frame, SequenceInfo
 

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from helpers import ROOT
 from mifkit.errors import MifkitError
 from mifkit.io.mot import read_detections
 from mifkit.params import build_params

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from conftest import ROOT
+from helpers import ROOT
 
 
 def test_stage_reference_is_current(cli, monkeypatch):

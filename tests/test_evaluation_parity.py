@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import needs_shared
+from helpers import needs_shared
 from mifkit.evaluation import evaluate
 
 FIXTURE = Path(__file__).resolve().parent / "data" / "eval"

@@ -10,7 +10,7 @@ import pytest
 from mifkit.evaluation import evaluate
 from mifkit.events import clear_events
 
-from conftest import DATA, SHARED_DATA, needs_shared
+from helpers import DATA, SHARED_DATA, needs_shared
 
 EVAL = DATA / "eval"
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 from install_helpers import make_venv, run_in
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError

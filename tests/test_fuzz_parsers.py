@@ -21,7 +21,7 @@ import yaml
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from conftest import ROOT
+from helpers import ROOT
 from mifkit.errors import MifkitError
 from mifkit.stages import SequenceInfo
 

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 import mifkit.io.atomic as atomic
 import mifkit.io.paths as paths
 import mifkit.plugins as plugins
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 from mifkit.errors import MifkitError
 from mifkit.io.mot import (MAX_SEQ_LENGTH, check_image_size, check_sequence_names, read_detections,
                            read_seqinfo, write_results)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import MINI_SEQ
+from helpers import MINI_SEQ
 from mifkit.io.mot import format_results, read_detections, read_gt, read_seqinfo, write_results
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 
 resource = pytest.importorskip("resource")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError
 from mifkit.pipeline_files import SHIPPED_DIR, resolve_pipeline_path, shipped_pipelines

@@ -12,7 +12,7 @@ import pytest
 
 from mifkit.render import (FP_COLOUR, MISS_COLOUR, SWITCH_COLOUR, id_colours, render_results, rendered_frames)
 
-from conftest import ROOT
+from helpers import ROOT
 
 TUD = ROOT / "examples" / "data" / "TUD-Campus"
 TUD_RESULT = ROOT / "tests" / "data" / "eval" / "results" / "TUD-Campus.txt"

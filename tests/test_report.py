@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import ROOT, SHARED_DATA, needs_shared
+from helpers import ROOT, SHARED_DATA, needs_shared
 
 TUD = ROOT / "examples" / "data" / "TUD-Campus"
 TUD_RESULT = ROOT / "tests" / "data" / "eval" / "results" / "TUD-Campus.txt"

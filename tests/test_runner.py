@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 from mifkit.config import DetectionParams
 from mifkit.io.mot import read_detections, read_seqinfo
 from mifkit.runner import preprocess_detections

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 
 CHILD = """
 import os, signal, sys

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from helpers import ROOT
 from mifkit.errors import MifkitError
 from mifkit.sources import PREFETCH, _open_capture, natural_key, open_source, redact_url, safe_name
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import MINI_SEQ, ROOT
+from helpers import MINI_SEQ, ROOT
 from helpers import make_tud_clip
 from install_helpers import make_venv
 from install_helpers import run_in as _run_in
