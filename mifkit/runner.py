@@ -17,7 +17,8 @@ import numpy as np
 from mifkit.config import DetectionParams, Pipeline
 from mifkit.errors import MifkitError
 from mifkit.io.paths import safe_output_path
-from mifkit.io.mot import DetectionTable, ImageLoader, find_sequences, read_detections, read_seqinfo, write_results
+from mifkit.io.mot import (DetectionTable, ImageLoader, find_sequences, preflight_sequences, read_detections,
+                           read_seqinfo, write_results)
 from mifkit.plugins import Registry
 from mifkit.scores import make_score_scale, scale_for_detector
 from mifkit.stages import SequenceInfo, Stage
@@ -187,11 +188,8 @@ def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, optio
     `executor` (`mifkit.executors`: local or Ray) tracks one sequence per task; results come back
     in sequence order and are written here, so they do not depend on the executor."""
     seq_dirs = find_sequences(data)
-    total = 0
-    for seq_dir in seq_dirs:  # every input checked before any tracking work or result file
-        seq = read_seqinfo(seq_dir)
-        read_detections(seq_dir / "det" / "det.txt", seq)
-        total += seq.length
+    # every input checked before any tracking work or result file: names unique, image sizes, det files
+    total = sum(info.length for info in preflight_sequences(seq_dirs))
     results: list[SequenceResult] = []
     bar = None
     if options.progress:

@@ -35,15 +35,16 @@ def test_same_input_gives_byte_identical_output(cli, tmp_path):
     assert a == (tmp_path / "b" / "MOT17-09-FRCNN-mini.txt").read_bytes()
 
 
-def test_jobs_give_the_same_bytes(cli, tmp_path):
+def test_two_folders_with_one_sequence_name_are_refused_before_any_work(cli, tmp_path):
+    """They would write one result file twice (--jobs over different sequences: test_option_paths)."""
     seqs = tmp_path / "seqs"
     seqs.mkdir()
     for name in ("s1", "s2"):
         (seqs / name).symlink_to(MINI_SEQ, target_is_directory=True)
-    assert cli("run", KALMAN, "--data", seqs, "--out", tmp_path / "one", "--quiet")[0] == 0
-    assert cli("run", KALMAN, "--data", seqs, "--out", tmp_path / "two", "--quiet", "--jobs", "2")[0] == 0
-    for f in (tmp_path / "one").glob("*.txt"):
-        assert f.read_bytes() == (tmp_path / "two" / f.name).read_bytes()
+    code, _, err = cli("run", KALMAN, "--data", seqs, "--out", tmp_path / "one", "--quiet", "--jobs", "2")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "used by two folders" in err and "s1" in err and "s2" in err
+    assert not (tmp_path / "one").exists()
 
 
 def test_detection_preprocessing_threshold_and_nms():

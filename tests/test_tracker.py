@@ -188,8 +188,8 @@ def test_pipeline_by_name_and_camera_estimated_from_images(tmp_path, registry):
     (np.zeros((2, 5)), np.zeros(2), "boxes_xyxy: expected shape (N, 4)"),
     (np.zeros(4), np.zeros(1), "boxes_xyxy: expected shape (N, 4)"),
     (np.ones((2, 4)), np.zeros(3), "scores: expected shape (2,)"),
-    (np.ones((1, 4)), np.array([np.nan]), "scores: NaN or infinite"),
-    (np.array([[0.0, 0.0, np.inf, 1.0]]), np.ones(1), "boxes_xyxy: NaN or infinite"),
+    (np.ones((1, 4)), np.array([np.nan]), "scores: NaN, infinite"),
+    (np.array([[0.0, 0.0, np.inf, 1.0]]), np.ones(1), "boxes_xyxy: NaN, infinite"),
     (np.array([[10.0, 10.0, 5.0, 20.0]]), np.ones(1), "x2 < x1"),
 ])
 def test_bad_update_arguments_raise_value_error_naming_them(boxes, scores, message, registry):
@@ -217,3 +217,13 @@ def test_the_readme_example_runs(tmp_path):
     finally:
         os.chdir(cwd)
     assert len(namespace["rows"]) > 0
+
+
+def test_an_image_of_another_size_than_frame_size_is_refused(registry):
+    tracker = Tracker("kalman_ecc", frame_size=(640, 480), overrides=["camera.use=ecc"], registry=registry)
+    box, score = np.array([[10.0, 10.0, 50.0, 120.0]]), np.array([0.9])
+    tracker.update(box, score, image=np.zeros((480, 640, 3), np.uint8))
+    with pytest.raises(ValueError, match="image: 64x48 pixels, but frame_size is 640x480"):
+        tracker.update(box, score, image=np.zeros((48, 64, 3), np.uint8))
+    with pytest.raises(ValueError, match="image: expected an"):
+        tracker.update(box, score, image=np.zeros((480, 640), np.uint8))

@@ -301,6 +301,9 @@ class ImageLoader:
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
             raise MifkitError(f"cannot read image for frame {frame}", file=path)
+        if image.shape[:2] != (self.seq.height, self.seq.width):
+            raise MifkitError(f"image is {image.shape[1]}x{image.shape[0]}, but seqinfo.ini says "
+                              f"imWidth={self.seq.width} imHeight={self.seq.height}", file=path)
         return image
 
 
