@@ -92,14 +92,12 @@ def cmd_show(args) -> int:
 
 def cmd_run(args) -> int:
     from mifkit.config import resolve_pipeline
-    from mifkit.io.mot import find_sequences, preflight_sequences
     from mifkit.io.paths import check_output_dir
     from mifkit.runner import RunOptions, run, timing_table
 
     registry = _registry()
     pipeline = resolve_pipeline(args.pipeline, registry, args.set)
     check_output_dir(args.out, key="--out")  # before any tracking: a read-only --out is found now
-    preflight_sequences(find_sequences(args.data))  # all inputs checked before the first result is written
     if args.camera_motion is not None and not Path(args.camera_motion).is_dir():
         raise MifkitError("camera-motion folder not found", file=args.camera_motion, key="--camera-motion")
     options = RunOptions(camera_motion_dir=Path(args.camera_motion) if args.camera_motion else None,
