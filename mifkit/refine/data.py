@@ -1,0 +1,179 @@
+"""Training pairs for the refine head, from sequences with images and gt.
+
+A pair is a proposal box, the crop around it and what the head should say about it:
+* jittered gt boxes (centre shift, scale and aspect noise, the size of a motion model's
+  prediction error; a share of draws is `lost_gain` times wider, as after a few missed frames)
+  regressed onto their gt box, person if the person is visible enough and the proposal overlaps
+  it by `positive_iou`;
+* heavily occluded people (gt visibility below `occluded_vis`): not a person, since a track whose
+  person is hidden should stop (Tracktor's classification);
+* background boxes of person-like sizes overlapping no gt box (of any class) by `negative_iou`.
+Pairs in between (a proposal overlapping its person by 0.3-0.5) are neither, and train no score.
+Everything is drawn from a generator seeded by (seed, sequence name): same seed, same pairs.
+"""
+
+from __future__ import annotations
+
+import re
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from mifkit.errors import MifkitError
+from mifkit.geometry import iou_matrix, pair_iou
+from mifkit.io.mot import read_gt, read_seqinfo
+from mifkit.refine.head import RefineHeadConfig, crop_context, encode
+from mifkit.reid.data import read_mot_gt
+
+POSITIVE, NEGATIVE, IGNORE = 1, 0, -1
+
+
+@dataclass(frozen=True)
+class JitterConfig:
+    shift_x: float = 0.10  # std of the centre shift, in box widths
+    shift_y: float = 0.06  # ... in box heights (people move sideways more than up and down)
+    scale: float = 0.10  # std of log scale
+    aspect: float = 0.05  # std of log aspect change
+    lost_prob: float = 0.25  # share of draws with every std times lost_gain
+    lost_gain: float = 2.0
+    per_box: int = 2  # jittered proposals per gt box
+    background_per_box: float = 1.0  # background proposals per gt box
+    occluded_vis: float = 0.2
+    positive_iou: float = 0.5
+    negative_iou: float = 0.3
+    min_height: float = 20.0  # gt boxes lower than this are not sampled
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Pairs:
+    """Proposals of one or more sequences with their crops and targets."""
+
+    crops: np.ndarray  # (N, H, W, 3) uint8
+    proposals: np.ndarray  # (N, 4) float64
+    gt: np.ndarray  # (N, 4) float64 (the proposal itself for background)
+    label: np.ndarray  # (N,) int8 POSITIVE / NEGATIVE / IGNORE
+    regress: np.ndarray  # (N,) bool: train the box deltas on this pair
+    sequence: np.ndarray  # (N,) int16 index into `names`
+    names: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.label)
+
+    @property
+    def targets(self) -> np.ndarray:
+        return encode(self.proposals, self.gt)
+
+    @classmethod
+    def concat(cls, parts: list["Pairs"]) -> "Pairs":
+        names: list[str] = []
+        seq = []
+        for p in parts:
+            seq.append(p.sequence + len(names))
+            names.extend(p.names)
+        cat = np.concatenate
+        return cls(cat([p.crops for p in parts]), cat([p.proposals for p in parts]), cat([p.gt for p in parts]),
+                   cat([p.label for p in parts]), cat([p.regress for p in parts]), cat(seq).astype(np.int16), names)
+
+
+def footage(name: str) -> str:
+    """The recording a sequence comes from: MOT16-05-30 and MOT17-05-FRCNN share one, so a fold that
+    holds one out must hold out the other from training too."""
+    m = re.match(r"MOT(?:16|17|20)-(\d+)", name)
+    return f"MOT-{m.group(1)}" if m else name
+
+
+def jitter(boxes: np.ndarray, cfg: JitterConfig, rng: np.random.Generator) -> np.ndarray:
+    """One noisy copy of each box (N, 4)."""
+    n = len(boxes)
+    gain = np.where(rng.random(n) < cfg.lost_prob, cfg.lost_gain, 1.0)
+    w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    cx = (boxes[:, 0] + boxes[:, 2]) / 2 + rng.normal(0, 1, n) * cfg.shift_x * gain * w
+    cy = (boxes[:, 1] + boxes[:, 3]) / 2 + rng.normal(0, 1, n) * cfg.shift_y * gain * h
+    s = np.exp(rng.normal(0, 1, n) * cfg.scale * gain)
+    a = np.exp(rng.normal(0, 1, n) * cfg.aspect * gain)
+    nw, nh = w * s * a, h * s / a
+    return np.stack([cx - nw / 2, cy - nh / 2, cx + nw / 2, cy + nh / 2], axis=1)
+
+
+def _gt_rows(seq_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(people, every box): people rows are frame, x1, y1, x2, y2, visibility (NaN = unknown)."""
+    gt_path = seq_dir / "gt" / "gt.txt"
+    if not gt_path.is_file():
+        raise MifkitError("refine training needs gt: file not found", file=gt_path)
+    rows = read_gt(gt_path)  # every box, people or not, for the background draw
+    every = np.column_stack([rows[:, 0], rows[:, 2], rows[:, 3], rows[:, 2] + rows[:, 4], rows[:, 3] + rows[:, 5]])
+    people = np.array(read_mot_gt(gt_path), dtype=np.float64).reshape(-1, 7)  # MOT15 and MOT16/17 columns
+    boxes = np.column_stack([people[:, 0], people[:, 2], people[:, 3], people[:, 2] + people[:, 4],
+                             people[:, 3] + people[:, 5]])
+    return np.column_stack([boxes, people[:, 6]]), every
+
+
+def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfig, *, seed: int,
+                   max_boxes: int, frame_stride: int = 1) -> Pairs:
+    """Pairs from one sequence: up to `max_boxes` gt people of frames that have images."""
+    seq_dir = Path(seq_dir)
+    seq = read_seqinfo(seq_dir)
+    if seq.image_dir is None:
+        raise MifkitError(f"sequence '{seq.name}' has no images (refine training crops them)", file=seq_dir)
+    people, every = _gt_rows(seq_dir)
+    rng = np.random.default_rng([seed, zlib.crc32(seq.name.encode())])
+    frames = np.unique(people[:, 0]).astype(np.int64)
+    frames = frames[(frames - 1) % frame_stride == 0]
+    frames = np.array([f for f in frames if (seq.image_dir / f"{f:06d}{seq.image_ext}").is_file()], dtype=np.int64)
+    sel = np.isin(people[:, 0], frames) & (people[:, 4] - people[:, 2] >= cfg.min_height)
+    idx = sel.nonzero()[0]
+    if len(idx) > max_boxes:
+        idx = np.sort(rng.choice(idx, max_boxes, replace=False))
+    out_props, out_gt, out_label, out_reg, out_crops = [], [], [], [], []
+    for f in np.unique(people[idx, 0]).astype(np.int64).tolist():
+        rows = idx[people[idx, 0] == f]
+        path = seq.image_dir / f"{f:06d}{seq.image_ext}"
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise MifkitError("cannot read image", file=path)
+        gt = people[rows, 1:5]
+        vis = people[rows, 5]
+        props = np.concatenate([jitter(gt, cfg, rng) for _ in range(cfg.per_box)])
+        pgt = np.tile(gt, (cfg.per_box, 1))
+        pvis = np.tile(vis, cfg.per_box)
+        iou = pair_iou(props, pgt)
+        visible = ~(pvis < cfg.occluded_vis)  # NaN (unknown) counts as visible
+        label = np.full(len(props), IGNORE, dtype=np.int8)
+        label[visible & (iou >= cfg.positive_iou)] = POSITIVE
+        label[~visible] = NEGATIVE
+        regress = visible & (iou >= cfg.negative_iou)
+        bg = _background(gt, every[every[:, 0] == f, 1:], image.shape, cfg, rng)
+        props = np.concatenate([props, bg])
+        out_props.append(props)
+        out_gt.append(np.concatenate([pgt, bg]))
+        out_label.append(np.concatenate([label, np.full(len(bg), NEGATIVE, dtype=np.int8)]))
+        out_reg.append(np.concatenate([regress, np.zeros(len(bg), dtype=bool)]))
+        out_crops.append(crop_context(image, props, head))
+    if not out_props:
+        raise MifkitError(f"sequence '{seq.name}': no gt person with an image to train on", file=seq_dir)
+    n = sum(len(p) for p in out_props)
+    return Pairs(np.concatenate(out_crops), np.concatenate(out_props), np.concatenate(out_gt),
+                 np.concatenate(out_label), np.concatenate(out_reg), np.zeros(n, dtype=np.int16), [seq.name])
+
+
+def _background(gt: np.ndarray, every: np.ndarray, shape: tuple, cfg: JitterConfig,
+                rng: np.random.Generator, tries: int = 8) -> np.ndarray:
+    """Person-sized boxes (sizes of this frame's people) that overlap no gt box by negative_iou."""
+    height, width = shape[:2]
+    want = int(round(len(gt) * cfg.background_per_box))
+    if want == 0:
+        return np.zeros((0, 4))
+    k = want * tries
+    src = gt[rng.integers(len(gt), size=k)]
+    s = np.exp(rng.normal(0, 0.3, k))
+    w, h = (src[:, 2] - src[:, 0]) * s, (src[:, 3] - src[:, 1]) * s
+    cx, cy = rng.uniform(0, width, k), rng.uniform(0, height, k)
+    cand = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
+    ok = (iou_matrix(cand, every).max(axis=1) < cfg.negative_iou) if len(every) else np.ones(k, dtype=bool)
+    return cand[ok][:want]
