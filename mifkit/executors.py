@@ -17,6 +17,7 @@ Scheduling is left to the engines: there is no home-made scheduler here.
 
 from __future__ import annotations
 
+import signal
 import socket
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Iterable, Iterator
@@ -45,8 +46,27 @@ class LocalExecutor:
             for item in items:
                 yield fn(item)
             return
-        with ProcessPoolExecutor(max_workers=min(self.jobs, len(items))) as pool:
-            yield from pool.map(fn, items)
+        # SIGINT is blocked while the pool forks its workers (all of them, at the first submit): a
+        # Ctrl-C that lands inside a fork is otherwise raised in an at-fork callback and dropped by
+        # CPython. Held back, it is delivered on unblocking; the workers unblock it themselves.
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            pool = ProcessPoolExecutor(max_workers=min(self.jobs, len(items)), initializer=_unblock_sigint)
+            futures = [pool.submit(fn, item) for item in items]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        with pool:
+            try:
+                for future in futures:
+                    yield future.result()
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
+
+
+def _unblock_sigint() -> None:
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 class RayExecutor:

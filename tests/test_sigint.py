@@ -11,8 +11,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import pytest
-
 from helpers import MINI_SEQ, ROOT
 
 CHILD = """
@@ -23,9 +21,6 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
-@pytest.mark.xfail(strict=True, reason="runner/executors (the lead's): the pool forks with SIGINT deliverable; "
-                                       "block it around pool.map (pthread_sigmask) and unblock in the workers' "
-                                       "initializer, see the report of issue 12")
 def test_sigint_during_a_worker_fork_is_not_swallowed(tmp_path):
     data = tmp_path / "data"
     for name in ("a", "b", "c"):
