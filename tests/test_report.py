@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import os
 import shutil
 import subprocess
 from html.parser import HTMLParser
@@ -47,6 +48,8 @@ def _chromium() -> str:
         path = shutil.which(name)
         if path:
             return path
+    if os.environ.get("CI") == "true":  # CI must run the browser check, not skip it
+        pytest.fail("chromium is not installed on CI: scripts/setup.sh should have installed Debian's chromium")
     pytest.skip("chromium is not installed (scripts/setup.sh installs Debian's chromium when run as root)")
 
 
