@@ -8,8 +8,8 @@ the same numbers as `mifkit eval --json`."""
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import shutil
 import subprocess
 from html.parser import HTMLParser
