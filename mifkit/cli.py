@@ -118,6 +118,9 @@ def cmd_run(args) -> int:
             stats[k] = stats.get(k, 0) + v
     for k in sorted(stats):
         print(f"{k}: {stats[k]}")
+    if stats.get("camera_motion.static_assumed"):
+        print(f"notice: {stats['camera_motion.static_assumed']} sequence(s) had no camera motion (camera stage "
+              f"'none', no --camera-motion file): static camera assumed (identity warps, Ic = 0)", file=sys.stderr)
     if args.render:
         from mifkit.render import render_run
 

@@ -74,6 +74,9 @@ class CameraMotionSource:
         self.computed: list[np.ndarray] = []
         self.path = None
         self.stale = False  # a cache of other camera settings was found and is recomputed
+        # No camera stage and no file: every warp is the identity (Ic = 0, a static camera), which the
+        # Tracker does itself (stat camera.identity_warps); `mifkit run` prints a one-line notice.
+        self.identity = False
         self.source = files.canonical_source({"use": stage.name, "params": stage_params_record(stage.params)}) \
             if stage.active else None
         if directory is not None:
@@ -85,11 +88,8 @@ class CameraMotionSource:
                     self.cached = files.read_camera_motion(self.path, n_frames=seq.length)
         if self.cached is None:
             if not stage.active:
-                where = f" and no {files.camera_motion_filename(seq.name)} in {directory}" if directory else ""
-                raise MifkitError(f"motion stage '{motion_name}' uses camera motion, but the camera stage is "
-                                  f"'none'{where}; set camera.use (e.g. ecc) or pass --camera-motion DIR",
-                                  key="camera.use")
-            if not seq.has_images:
+                self.identity = True
+            elif not seq.has_images:
                 if self.stale:
                     where = f"{self.path} was computed with other camera settings ({files.source_path(self.path)})"
                 elif directory:
@@ -167,6 +167,8 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
         stats["camera_motion.stale_cache_recomputed"] = 1
     t = tracker.timings
     return SequenceResult(seq.name, rows, seq.length, t.loop_seconds, dict(t.stage_seconds), stats)
+    if cameras is not None and cameras.identity:
+        stats["camera_motion.static_assumed"] = 1  # sequences run with Ic = 0 (no camera stage, no file)
 
 
 def _worker(args) -> SequenceResult:

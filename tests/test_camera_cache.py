@@ -45,11 +45,28 @@ def test_ecc_warps_are_cached_and_reused(cli, tmp_path):
     assert (tmp_path / "a" / result).read_bytes() == (tmp_path / "b" / result).read_bytes()
 
 
-def test_motion_with_camera_needs_images_or_files(cli, tmp_path):
+def test_motion_without_camera_information_assumes_a_static_camera(cli, tmp_path):
+    """mi.yaml on detections alone (no images, no camera-motion file): identity warps and one notice."""
     from helpers import MINI_SEQ
 
-    code, _, err = cli("run", ROOT / "pipelines" / "mi.yaml", "--data", MINI_SEQ, "--out", tmp_path, "--quiet")
-    assert code == 2 and "camera" in err and "--camera-motion" in err
+    code, out, err = cli("run", ROOT / "pipelines" / "mi.yaml", "--data", MINI_SEQ, "--out", tmp_path / "a",
+                         "--quiet")
+    assert code == 0, err
+    assert "camera_motion.static_assumed: 1" in out and "camera.identity_warps:" in out
+    notices = [line for line in err.splitlines() if line.startswith("notice:")]
+    assert len(notices) == 1 and "static camera assumed" in notices[0], err
+    # the same as giving identity warps explicitly through a camera-motion file
+    gmc = tmp_path / "gmc"
+    gmc.mkdir()
+    length = int(next(line for line in (MINI_SEQ / "seqinfo.ini").read_text().splitlines()
+                      if line.startswith("seqLength=")).split("=")[1])
+    (gmc / f"GMC-{MINI_SEQ.name}.txt").write_text(
+        "".join(f"{i}\t1.0\t0.0\t0.0\t0.0\t1.0\t0.0\n" for i in range(length)))
+    code, out, err = cli("run", ROOT / "pipelines" / "mi.yaml", "--data", MINI_SEQ, "--out", tmp_path / "b",
+                         "--camera-motion", gmc, "--quiet")
+    assert code == 0 and "notice:" not in err and "static_assumed" not in out
+    name = f"{MINI_SEQ.name}.txt"
+    assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
 def test_cache_records_its_camera_settings_and_other_settings_recompute(cli, tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from helpers import DATA, MINI_SEQ
+from helpers import BAD, DATA, MINI_SEQ
 from mifkit.errors import MifkitError
 
 pytest.importorskip("optuna", reason="mifkit[tune] not installed (scripts/setup.sh installs it)")
@@ -157,12 +157,13 @@ def test_user_error_inside_a_ray_task_is_the_same_one_line(ray_cluster):
     from mifkit.pipeline_files import resolve_pipeline_path
     from mifkit.runner import RunOptions, _worker
 
-    # kalman_ecc on a sequence without images or camera-motion file: the task itself refuses it
-    task = (MINI_SEQ, resolve_pipeline_path("kalman_ecc"), [], RunOptions(progress=False), None)
+    # a det.txt with a NaN on line 6: the task reads it, and its own error comes back unchanged
+    seq = BAD / "det_nan"
+    task = (seq, resolve_pipeline_path("kalman_ecc"), [], RunOptions(progress=False), None)
     with pytest.raises(MifkitError) as caught:
         list(RayExecutor().map(_worker, [task]))
-    assert type(caught.value) is MifkitError and caught.value.key == "camera.use"
-    assert str(caught.value).startswith("camera.use: motion stage 'kalman_ecc' uses camera motion")
+    assert type(caught.value) is MifkitError and Path(caught.value.file) == seq / "det" / "det.txt"
+    assert str(caught.value).endswith("det.txt:6: NaN or infinite value")
     assert "\n" not in str(caught.value) and "ray" not in str(caught.value).lower()
 
 
