@@ -1,7 +1,7 @@
 """Frames/s of the update loop of a pipeline against a baseline, measured in the same process.
 
-    python benchmarks/motion_speed.py --data /work/shared/data/MOT17/train \
-        --camera-motion /work/shared/data/gmc/MOTChallenge [--pipeline pipelines/mi.yaml] \
+    python benchmarks/motion_speed.py --data ../shared/data/MOT17/train \
+        --camera-motion ../shared/data/gmc/MOTChallenge [--pipeline pipelines/mi.yaml] \
         [--baseline pipelines/kalman.yaml] [--repeats 3]
 
 The loop time is the time spent inside `Tracker.update` (the frame loop only: no file reading or
@@ -9,8 +9,9 @@ writing). `runner_v0` is the pipeline again through the frame loop as the runner
 `Tracker` existed (`runner_loop_v0.py`, frozen): the ratio pipeline / runner_v0 is the cost of the
 public per-frame API (per-frame input checks and preprocessing, the returned `Tracks`).
 A plain-numpy SORT loop (`PlainSort`, no mifkit stages, same detections as the baseline) is timed
-as a second, implementation-independent reference. Pipeline and baselines are run alternately `repeats` times over every sequence; the best repeat of
-each is reported (the least disturbed by other processes on a shared machine), with the median too.
+as a second, implementation-independent reference. Pipeline and baselines are run alternately
+`repeats` times over every sequence; the best repeat of each is reported (the least disturbed by
+other processes on a shared machine), with the median too.
 """
 
 from __future__ import annotations
@@ -144,7 +145,7 @@ def measure(pipeline, registry, seq_dirs, options, keep: dict | None = None) -> 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="folder of MOTChallenge sequences")
-    ap.add_argument("--camera-motion", default="/work/shared/data/gmc/MOTChallenge",
+    ap.add_argument("--camera-motion", default=str(REPO.parent / "shared" / "data" / "gmc" / "MOTChallenge"),
                     help="folder of GMC-<seq>.txt files (for camera-aware pipelines)")
     ap.add_argument("--pipeline", default=str(REPO / "pipelines" / "mi.yaml"))
     ap.add_argument("--baseline", default=str(REPO / "pipelines" / "kalman.yaml"))

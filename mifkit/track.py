@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -43,6 +44,11 @@ def build_detector(name: str, settings: list[str], registry, info):
     params = build_params(entry.cls.Params, raw, prefix="detector.params")
     check_stage_params(entry.cls, params, "detector.params")
     return entry.cls(params, info)
+
+
+def _given(image: np.ndarray) -> Callable[[int], np.ndarray]:
+    """A `Frame` loader for an image the source already decoded."""
+    return lambda _index: image
 
 
 def _frame_json(tracks) -> str:
@@ -93,7 +99,7 @@ def cmd_track(args) -> int:
                 for index, image in source:
                     if args.max_frames is not None and index > args.max_frames:
                         break
-                    dets = detector.detect(Frame(index, info, lambda _i, im=image: im))
+                    dets = detector.detect(Frame(index, info, _given(image)))
                     tracks = tracker.update(dets.boxes, dets.scores, image=image)
                     online.write(_frame_json(tracks).encode("utf-8") + b"\n")
                     online.flush()  # a frame's line is readable (tail -f the .part file) once it is tracked

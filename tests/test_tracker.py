@@ -95,7 +95,6 @@ def test_mift_frame_by_frame_equals_run_on_tud(registry, torch_one_thread):
 
 def test_online_output_is_confirmed_and_never_revised(registry):
     pipeline = resolve_pipeline(PIPELINES / "mi.yaml", registry)
-    min_hits = pipeline.stages["lifecycle"].params.min_hits
     tracker = tracker_for(pipeline, MINI_SEQ, registry)
     seq = read_seqinfo(MINI_SEQ)
     table = read_detections(MINI_SEQ / "det" / "det.txt", seq)
