@@ -44,3 +44,26 @@ def low_score_round(problem: AssociationInput, iou: np.ndarray, pair_high: np.nd
         return _EMPTY, _EMPTY
     # candidate pairs: distinct and sorted; 1 - iou <= 1 - min_iou follows from iou >= min_iou
     return solve_checked(t_idx[sel], c.det_idx[sel], 1.0 - iou[sel], 1.0 - min_iou)
+
+
+def close_rivals(group: np.ndarray, cost: np.ndarray, margin: float) -> np.ndarray:
+    """(P,) bool: pairs whose group (a detection, or a track) has two or more pairs and whose cost is
+    within `margin` of the group's cheapest, when the group's second cheapest is within `margin` too.
+    Those are the pairs that motion alone cannot tell apart."""
+    out = np.zeros(len(group), dtype=bool)
+    if len(group) < 2:
+        return out
+    order = np.lexsort((cost, group))
+    g, c = group[order], cost[order]
+    first = np.ones(len(g), dtype=bool)
+    first[1:] = g[1:] != g[:-1]
+    starts = first.nonzero()[0]
+    best = c[starts][np.cumsum(first) - 1]  # each pair's group minimum
+    second = np.full(len(starts), np.inf)
+    has_two = np.zeros(len(starts), dtype=bool)
+    ends = np.append(starts[1:], len(g))
+    has_two[ends - starts >= 2] = True
+    second[has_two] = c[starts[has_two] + 1]
+    contested = (has_two & (second - c[starts] < margin))[np.cumsum(first) - 1]
+    out[order] = contested & (c - best < margin)
+    return out

@@ -159,6 +159,8 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
             progress.update(50)
     if progress is not None:
         progress.update(seq.length % 50)
+    if loader is not None:
+        loader.close()
     if cameras is not None:
         cameras.finish()
     rows = tracker.finish()

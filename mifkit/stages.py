@@ -73,6 +73,9 @@ class Embeddings:
 
     features: np.ndarray  # (D, C) float32, L2-normalised
     visibility: np.ndarray | None = None  # (D,) float32 in [0, 1], or None if the model has no such branch
+    # (D,) bool: detections actually embedded (None: all). The tracker embeds only those the
+    # association stage asks for (`AssociationStage.needs_appearance`); the others have zero features.
+    computed: np.ndarray | None = None
 
 
 @dataclass
@@ -124,7 +127,7 @@ class AssociationInput:
     candidates: Candidates
     motion_distance: np.ndarray | None  # (P,) e.g. squared Mahalanobis; None if the motion stage has none
     motion_dof: int  # degrees of freedom of motion_distance, for chi-square gating
-    appearance_distance: np.ndarray | None  # (P,) in [0, 2] (cosine), None without appearance
+    appearance_distance: np.ndarray | None  # (P,) in [0, 2] (cosine), NaN: not embedded; None without appearance
 
 
 class Frame:
@@ -259,6 +262,13 @@ class AssociationStage(Stage[P]):
 
     def associate(self, problem: AssociationInput) -> Matches:
         raise NotImplementedError
+
+    def needs_appearance(self, problem: AssociationInput) -> np.ndarray | None:
+        """(D,) bool: the detections whose appearance this frame's association needs (its motion
+        gating leaves them ambiguous); None: all. `problem.appearance_distance` is None here. The
+        tracker embeds only these (and new tracks' detections); `associate` then gets NaN appearance
+        distances for the pairs of the others and must judge them by motion alone."""
+        return None
 
 
 class DetectorStage(Stage[P]):

@@ -26,7 +26,8 @@ from mifkit.config import DetectionParams, Pipeline
 from mifkit.geometry import nms
 from mifkit.plugins import Registry
 from mifkit.scores import ScoreScale, make_score_scale
-from mifkit.stages import KINDS, AssociationInput, Detections, Frame, Matches, SequenceInfo, Stage
+from mifkit.stages import (KINDS, AssociationInput, Candidates, Detections, Embeddings, Frame, Matches, SequenceInfo,
+                           Stage)
 from mifkit.tracks import TrackStore
 
 TIMED = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle")
@@ -181,6 +182,8 @@ class Tracker:
         self._rows: list[np.ndarray] = []
         self._frame = 0
         self._identity_warps = 0
+        self._crops_computed = 0
+        self._detections_seen = 0
         self._finished = False
         self.last_camera_warp: np.ndarray | None = None
         self.timings = FrameTimings()
@@ -209,6 +212,7 @@ class Tracker:
         self._frame += 1
         f = self._frame
         dets, raw, input_rows = self._filter(boxes, raw)
+        self._detections_seen += len(dets)
         frame = Frame(f, self.sequence, _loader(image))
         store = self._store
         mstate, astate = store.columns["motion"], store.columns["appearance"]
@@ -231,10 +235,7 @@ class Tracker:
 
         n_dets = len(dets)
         emb = None
-        if use_reid and n_dets:
-            emb = self._reid.embed(frame, dets)
         t3 = clock()
-        timers["reid"] += t3 - t2
 
         if n_tracks and n_dets:
             cands = self._blocking.candidates(pred, dets, frame)
@@ -243,7 +244,15 @@ class Tracker:
             md = motion.distance(mstate, cands, dets) if len(cands) else np.zeros(0)
             t5 = clock()
             timers["motion"] += t5 - t4
-            ad = appearance.distance(astate, cands, emb, dets, frame) if (use_reid and len(cands)) else None
+            ad = None
+            if use_reid:
+                # ReID only where the association is ambiguous after motion gating (the stage says)
+                need = self._association.needs_appearance(AssociationInput(
+                    f, store.view(), pred, dets, cands, md, self._dof, None)) if len(cands) else None
+                emb, spent = self._embed(frame, dets, need, None)
+                t5 += spent
+                if len(cands):
+                    ad = self._appearance_distance(astate, cands, emb, dets, frame)
             t6 = clock()
             timers["appearance"] += t6 - t5
             matches = self._association.associate(AssociationInput(
@@ -251,6 +260,8 @@ class Tracker:
             t7 = clock()
             timers["association"] += t7 - t6
         else:
+            if use_reid and n_dets:
+                emb, _ = self._embed(frame, dets, None, None)
             matches = Matches(_EMPTY_IDX, _EMPTY_IDX)
             t7 = clock()
 
@@ -276,6 +287,8 @@ class Tracker:
                 t11 = clock()
                 timers["motion"] += t11 - t10
                 if use_reid:
+                    emb, spent = self._embed(frame, dets, new, emb)  # a new track starts with a feature
+                    t11 += spent
                     cols["appearance"] = appearance.init_state(emb, new, dets, frame)
                 timers["appearance"] += clock() - t11
                 n_before = len(store)
@@ -302,6 +315,9 @@ class Tracker:
         out: dict[str, float | int] = {}
         if self._identity_warps:
             out["camera.identity_warps"] = self._identity_warps
+        if self._use_reid:
+            out["reid.crops_computed"] = self._crops_computed
+            out["reid.crops_skipped"] = self._detections_seen - self._crops_computed
         for k, v in self._filter.scale.stats().items():
             out[f"detections.{k}"] = v
         for kind, stage in self.stages.items():
@@ -310,6 +326,57 @@ class Tracker:
         return out
 
     # ------------------------------------------------------------------ internals
+
+    def _embed(self, frame: Frame, dets: Detections, rows: np.ndarray | None,
+               emb: Embeddings | None) -> tuple[Embeddings, float]:
+        """(embeddings with detections `rows` computed, seconds spent). `rows` None: every detection;
+        a bool mask or indices: those, merged into `emb` (rows already computed are not redone).
+        Rows never computed have zero features and `computed` False: appearance stages write
+        nothing for them and the association judges their pairs by motion alone."""
+        start = time.perf_counter()
+        n = len(dets)
+        if rows is None:
+            if emb is not None and emb.computed is None:
+                return emb, 0.0
+            rows = np.arange(n)
+        elif rows.dtype == bool:
+            rows = rows.nonzero()[0]
+        if emb is not None and emb.computed is not None:
+            rows = rows[~emb.computed[rows]]
+        elif emb is not None:
+            rows = rows[:0]
+        if emb is None and len(rows) == n:  # the common case: one call, no merging
+            emb = self._reid.embed(frame, dets)
+            self._crops_computed += n
+        elif len(rows):
+            part = self._reid.embed(frame, Detections(dets.boxes[rows], dets.scores[rows]))
+            if emb is None or emb.features.shape[1] != part.features.shape[1]:  # none computed yet
+                emb = Embeddings(np.zeros((n, part.features.shape[1]), dtype=np.float32),
+                                 None if part.visibility is None else np.zeros(n, dtype=np.float32),
+                                 np.zeros(n, dtype=bool) if emb is None else emb.computed)
+            emb.features[rows] = part.features
+            if emb.visibility is not None and part.visibility is not None:
+                emb.visibility[rows] = part.visibility
+            assert emb.computed is not None
+            emb.computed[rows] = True
+            self._crops_computed += len(rows)
+        elif emb is None:
+            emb = Embeddings(np.zeros((n, 0), dtype=np.float32), None, np.zeros(n, dtype=bool))
+        spent = time.perf_counter() - start
+        self.timings.stage_seconds["reid"] += spent
+        return emb, spent
+
+    def _appearance_distance(self, astate, cands: Candidates, emb: Embeddings, dets: Detections,
+                             frame: Frame) -> np.ndarray:
+        """(P,) appearance distance; NaN for pairs whose detection was not embedded."""
+        if emb.computed is None:
+            return self._appearance.distance(astate, cands, emb, dets, frame)
+        known = emb.computed[cands.det_idx]
+        out = np.full(len(cands), np.nan)
+        if known.any():
+            sub = Candidates(cands.track_idx[known], cands.det_idx[known], cands.n_tracks, cands.n_dets)
+            out[known] = self._appearance.distance(astate, sub, emb, dets, frame)
+        return out
 
     def _warp(self, frame: Frame, dets: Detections, given: np.ndarray | None) -> np.ndarray:
         if given is not None:

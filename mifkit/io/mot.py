@@ -7,6 +7,7 @@ import io
 import math
 import re
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -290,13 +291,21 @@ def read_gt(path: str | Path) -> np.ndarray:
 
 
 class ImageLoader:
-    """Decodes img1/<frame:06d><ext> on demand (lazy: only stages that need images pay for it)."""
+    """Decodes img1/<frame:06d><ext> on demand (lazy: only stages that need images pay for it).
 
-    def __init__(self, seq: SequenceInfo) -> None:
+    Each frame is decoded once, in full resolution (stages derive what they need from it: ECC its
+    reduced grey image, ReID its crops). With `prefetch`, asking for frame f starts decoding f + 1
+    on one background thread, so a pipeline that reads every frame overlaps decoding with tracking
+    (cv2 releases the GIL while it decodes); one that never asks never starts the thread."""
+
+    def __init__(self, seq: SequenceInfo, *, prefetch: bool = True) -> None:
         assert seq.image_dir is not None
         self.seq = seq
+        self.prefetch = prefetch
+        self._pool: ThreadPoolExecutor | None = None
+        self._next: tuple[int, Future] | None = None
 
-    def __call__(self, frame: int) -> np.ndarray:
+    def _read(self, frame: int) -> np.ndarray:
         path = self.seq.image_dir / f"{frame:06d}{self.seq.image_ext}"  # type: ignore[operator]
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
@@ -305,6 +314,29 @@ class ImageLoader:
             raise MifkitError(f"image is {image.shape[1]}x{image.shape[0]}, but seqinfo.ini says "
                               f"imWidth={self.seq.width} imHeight={self.seq.height}", file=path)
         return image
+
+    def __call__(self, frame: int) -> np.ndarray:
+        pending, self._next = self._next, None
+        if pending is not None and pending[0] == frame:
+            image = pending[1].result()
+        else:
+            if pending is not None:
+                pending[1].cancel()
+            image = self._read(frame)
+        if self.prefetch and frame < self.seq.length:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mifkit-decode")
+            self._next = (frame + 1, self._pool.submit(self._read, frame + 1))
+        return image
+
+    def close(self) -> None:
+        """Stop the prefetch thread (a prefetched frame nobody asked for is dropped)."""
+        if self._next is not None:
+            self._next[1].cancel()
+            self._next = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
 
 def format_results(rows: np.ndarray) -> str:

@@ -1,4 +1,4 @@
-"""Association stage `mift`: the paper's combined motion + appearance cost (Sec. 3.4, Eq. cost).
+"""Association stage `mift`: the paper's combined motion + appearance cost (Sec. 3.4, Eq. 13).
 
     w = miss_rate ** time_gap          time_gap = frames the track has been lost (0: matched last frame)
     d = w d_m + (1 - w) d_a            d_a = the appearance stage's cosine distance (fused history)
@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from mifkit.assignment import solve_sparse
-from mifkit.association_rounds import chi2_gate, low_score_round
+from mifkit.association_rounds import chi2_gate, close_rivals, low_score_round
 from mifkit.geometry import pair_iou
 from mifkit.params import param
 from mifkit.plugins import hookimpl
@@ -50,10 +50,15 @@ class MiftParams:
     high_score: float | None = param(None, "round 1 takes detections scoring at least this (null: all)")
     low_min_iou: float = param(0.5, "round 2 (low-score detections, tracks of the previous frame): least IoU",
                                ge=0.0, le=1.0)
+    embed_margin: float | None = param(
+        None, "ReID only for ambiguous detections: those whose two cheapest candidate tracks (or whose "
+              "track's two cheapest detections) are within this of each other in the least combined cost "
+              "w d_m; the others (one candidate, or a clear best) are matched by motion alone. null: embed "
+              "every detection", ge=0.0)
 
 
 class MiftAssociation(AssociationStage[MiftParams]):
-    """MIFT Eq. (cost): d = w d_m + (1 - w) d_a with w = miss_rate ** time_gap, gated, over the candidate graph."""
+    """MIFT Eq. 13: d = w d_m + (1 - w) d_a with w = miss_rate ** time_gap, gated, over the candidate graph."""
 
     name = "mift"
     Params = MiftParams
@@ -63,11 +68,11 @@ class MiftAssociation(AssociationStage[MiftParams]):
         gap = problem.tracks.time_since_update[problem.candidates.track_idx] - 1
         return np.power(self.params.miss_rate, np.maximum(gap, 0).astype(np.float64))
 
-    def associate(self, problem: AssociationInput) -> Matches:
+    def _motion_terms(self, problem: AssociationInput):
+        """Per candidate pair: IoU, d_m, tracked (matched in the previous frame), is the detection
+        high-score (and per detection), and where motion allows a match."""
         p = self.params
         c = problem.candidates
-        if len(c) == 0:
-            return Matches(_EMPTY, _EMPTY)
         t_idx, d_idx = c.track_idx, c.det_idx
         iou = pair_iou(problem.track_boxes[t_idx], problem.detections.boxes[d_idx])
         md = problem.motion_distance
@@ -87,11 +92,42 @@ class MiftAssociation(AssociationStage[MiftParams]):
             d_m = np.minimum(md / gate, 1.0)
         else:
             d_m = 1.0 - iou
+        return iou, d_m, tracked, high_det, pair_high, allowed
+
+    def needs_appearance(self, problem: AssociationInput) -> np.ndarray | None:
+        p = self.params
+        if p.embed_margin is None:
+            return None
+        c = problem.candidates
+        need = np.zeros(c.n_dets, dtype=bool)
+        if len(c) == 0:
+            return need
+        _, d_m, _, _, _, allowed = self._motion_terms(problem)
+        # the least combined cost a pair can have whatever its appearance (d_a >= 0): w d_m
+        low = self.weights(problem) * d_m
+        sel = (allowed & (low <= p.max_cost)).nonzero()[0]
+        t, d, cost = c.track_idx[sel], c.det_idx[sel], low[sel]
+        need[d[close_rivals(d, cost, p.embed_margin)]] = True  # two tracks close for one detection
+        need[d[close_rivals(t, cost, p.embed_margin)]] = True  # two detections close for one track
+        return need
+
+    def associate(self, problem: AssociationInput) -> Matches:
+        p = self.params
+        c = problem.candidates
+        if len(c) == 0:
+            return Matches(_EMPTY, _EMPTY)
+        t_idx, d_idx = c.track_idx, c.det_idx
+        iou, d_m, tracked, high_det, pair_high, allowed = self._motion_terms(problem)
         if problem.appearance_distance is not None:
             d_a = problem.appearance_distance
             w = self.weights(problem)
-            cost = w * d_m + (1.0 - w) * d_a
-            allowed &= d_a <= p.appearance_gate
+            known = ~np.isnan(d_a)
+            if known.all():
+                cost = w * d_m + (1.0 - w) * d_a
+                allowed &= d_a <= p.appearance_gate
+            else:  # detections not embedded (unambiguous by motion): motion alone
+                cost = np.where(known, w * d_m + (1.0 - w) * np.where(known, d_a, 0.0), d_m)
+                allowed &= ~known | (d_a <= p.appearance_gate)
         else:
             cost = d_m
         allowed &= cost <= p.max_cost
