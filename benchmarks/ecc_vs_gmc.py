@@ -13,8 +13,14 @@ downscale + ECC; JPEG decoding is timed apart). Columns:
 - drot: |rotation_ecc - rotation_ref| in degrees.
 - epe:  mean end-point difference (px) of the two warps over a 9x9 grid spanning the image (all effects).
 
-Moving-camera sequences are MOT17-05/10/11/13; MOT17-02/04/09 are static (reference near identity) and the
-TUD sequences have no GMC file, so their reference is the identity.
+Moving-camera sequences are MOT17-05/10/11/13 and the MOT16 clips MOT16-05/10/11/13-30 (the first 30 frames
+of the same videos: reference GMC-MOT17-XX.txt lines 0-29); MOT17-02/04/09 are static (reference near
+identity) and the TUD sequences have no GMC file, so their reference is the identity.
+
+Each frame's warp is shown before and after the camera stage's `WarpGuard` (`--guard`, on by default, with
+the stage's default bounds): the summary gives the distribution of epe (median / 90th percentile / max) for
+the raw ECC estimate (identity where ECC failed, the old behaviour) and the guarded one, how many frames the
+guard replaced, and on how many of those the replacement was closer to the reference than ECC's estimate.
 """
 
 from __future__ import annotations
@@ -30,10 +36,29 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mifkit_plugins.camera import EccCameraMotion, auto_downscale, identity_warp  # noqa: E402
+from mifkit_plugins.camera import EccCameraMotion, WarpGuard, auto_downscale, identity_warp  # noqa: E402
 from mifkit.camera.files import camera_motion_filename, read_camera_motion  # noqa: E402
 
-MOVING = ["MOT17-05-FRCNN", "MOT17-10-FRCNN", "MOT17-11-FRCNN", "MOT17-13-FRCNN"]
+MOVING = ["MOT17-05-FRCNN", "MOT17-10-FRCNN", "MOT17-11-FRCNN", "MOT17-13-FRCNN",
+          "MOT16-05-30", "MOT16-10-30", "MOT16-11-30", "MOT16-13-30"]
+
+
+class RecordingGuard(WarpGuard):
+    """The stage's guard, remembering the warp it was given (None: ECC failed) for the comparison."""
+
+    last_input: np.ndarray | None = None
+
+    def __call__(self, A, width, height, prev_boxes, boxes):
+        self.last_input = A
+        return super().__call__(A, width, height, prev_boxes, boxes)
+
+
+def reference_path(data: Path, seq: str) -> Path:
+    """GMC file of a sequence; a MOT16 clip `MOT16-XX-30` uses the MOT17 video's file (same footage)."""
+    parts = seq.split("-")
+    if parts[0] == "MOT16" and len(parts) == 3:
+        return data / "gmc" / "MOTChallenge" / f"GMC-MOT17-{parts[1]}.txt"
+    return data / "gmc" / "MOTChallenge" / camera_motion_filename(seq)
 STATIC = ["MOT17-02-FRCNN", "MOT17-04-FRCNN", "MOT17-09-FRCNN", "TUD-Campus", "TUD-Stadtmitte"]
 
 
@@ -74,14 +99,19 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
     if len(images) < 2:
         print(f"{seq}: fewer than two frames under {seq_dir / 'img1'}, skipped")
         return None
-    gmc_path = data / "gmc" / "MOTChallenge" / camera_motion_filename(seq)
+    gmc_path = reference_path(data, seq)
     ref = read_camera_motion(gmc_path) if gmc_path.is_file() else None
-    boxes = load_boxes(seq_dir) if args.mask_boxes else {}
+    boxes = load_boxes(seq_dir)  # always given: the guard compares them; masked only with --mask-boxes
+    if args.guard:
+        guard = RecordingGuard(fallback=args.fallback)
+    else:  # every check off: failures give the identity, as without a guard
+        guard = RecordingGuard(max_scale_change=np.inf, max_anisotropy=np.inf, max_rotation=np.inf,
+                               max_translation=np.inf, max_iou_drop=1.0)
 
     ecc = EccCameraMotion(downscale=args.downscale, warp_mode=args.warp_mode, max_iter=args.max_iter,
                           eps=args.eps, gauss_filt_size=args.gauss_filt_size, mask_boxes=args.mask_boxes,
-                          min_correlation=args.min_correlation)
-    rows, ms, cpu_ms, decode_ms = [], [], [], []
+                          min_correlation=args.min_correlation, guard=guard)
+    rows, raw_rows, replaced, ms, cpu_ms, decode_ms = [], [], [], [], [], []
     size = None
     for path in images:
         frame_no = int(path.stem)
@@ -99,6 +129,9 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
         R = ref[frame_no - 1] if ref is not None else identity_warp()
         m = compare(A, R, *size)
         rows.append(m)
+        raw = guard.last_input if guard.last_input is not None else identity_warp()
+        raw_rows.append(compare(raw, R, *size))
+        replaced.append(guard.last_input is None or not np.array_equal(raw, A))
         if not args.quiet:
             cc = "  fail " if ecc.last_correlation is None else f"{ecc.last_correlation:6.3f}"
             print(f"{seq:16s} {frame_no:4d}  dt {m['dt']:6.2f}  dt_c {m['dt_c']:6.2f}  drot {m['drot']:6.3f}  "
@@ -107,7 +140,7 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
                   f"ref t=({R[0, 2]:7.2f},{R[1, 2]:7.2f}) rot {rotation_deg(R):6.3f}")
     d = auto_downscale(size[0]) if args.downscale is None else args.downscale
     return {"seq": seq, "size": size, "downscale": d, "ref": "GMC" if ref is not None else "identity",
-            "rows": rows, "ms": ms, "cpu_ms": cpu_ms, "decode_ms": decode_ms, "failures": ecc.failures, "pairs": ecc.calls - 1}
+            "rows": rows, "raw_rows": raw_rows, "replaced": np.array(replaced, dtype=bool), "ms": ms, "cpu_ms": cpu_ms, "decode_ms": decode_ms, "failures": ecc.failures, "pairs": ecc.calls - 1}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -123,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--min-correlation", type=float, default=0.7)
     p.add_argument("--mask-boxes", action=argparse.BooleanOptionalAction, default=True,
                    help="mask the public detections (det/det.txt) as the tracker would (default: on)")
+    p.add_argument("--guard", action=argparse.BooleanOptionalAction, default=True,
+                   help="the camera stage's WarpGuard with its default bounds (default: on)")
+    p.add_argument("--fallback", default="identity", choices=["identity", "previous"],
+                   help="the guard's warp for a frame it does not trust (default: identity)")
     p.add_argument("--threads", type=int, default=None, help="cv2.setNumThreads (default: OpenCV's choice)")
     p.add_argument("--max-frames", type=int, default=0, help="use at most this many frames per sequence")
     p.add_argument("--quiet", action="store_true", help="only the per-sequence summary")
@@ -150,6 +187,18 @@ def main(argv: list[str] | None = None) -> int:
               f"{np.median(a['epe']):5.2f} /{a['epe'].max():5.2f} | "
               f"{np.median(r['ms']):7.1f} /{np.mean(r['ms']):6.1f}       | {np.median(r['cpu_ms']):6.1f} | "
               f"{np.median(r['decode_ms']):6.1f}")
+    print()
+    print("epe (px) per frame pair, raw ECC (identity where it failed) vs after the guard; 'replaced': frames "
+          "the guard did not trust, 'closer': of those, replaced by a warp nearer the reference")
+    print(f"{'sequence':16s} {'ref':>8s} pairs | {'raw med / p90 / max':>22s} | {'guarded med / p90 / max':>24s} "
+          f"| replaced closer")
+    for r in results:
+        raw = np.array([m["epe"] for m in r["raw_rows"]])
+        out = np.array([m["epe"] for m in r["rows"]])
+        rep = r["replaced"]
+        print(f"{r['seq']:16s} {r['ref']:>8s} {len(raw):5d} | {np.median(raw):6.2f} / {np.percentile(raw, 90):6.2f} / "
+              f"{raw.max():6.2f} | {np.median(out):7.2f} / {np.percentile(out, 90):6.2f} / {out.max():6.2f}  "
+              f"| {int(rep.sum()):8d} {int((out[rep] < raw[rep]).sum()):6d}")
     print("wall ms: time per estimate() call (grayscale, downscale, mask, ECC); cpu ms: process CPU time of the "
           "same call, summed over OpenCV's threads (less sensitive to other load); decode: cv2.imread")
     return 0

@@ -269,16 +269,27 @@ def check_metric(name: str) -> str:
                       key="--metric")
 
 
+def video_of(name: str) -> str:
+    """The footage a sequence shows: MOT17-05-DPM, -FRCNN and -SDP are one video under three detectors."""
+    from mifkit.io.mot import DETECTOR_SUFFIX
+
+    return DETECTOR_SUFFIX.sub(lambda m: m.group(0)[len(m.group(1)) + 1:], name)
+
+
 def make_folds(names: list[str], k: int) -> list[list[str]]:
-    """K validation splits of the sorted sequence names: name i goes to fold i mod K."""
+    """K validation splits by video: the sorted videos go round-robin (video i to fold i mod K), each with
+    all of its sequences, so no footage is on both sides of a fold (MOT17's three detector copies)."""
     names = sorted(names)
     if k < 2:
         raise MifkitError(f"expected at least 2 folds, got {k}", key="--folds")
-    if k > len(names):
-        raise MifkitError(f"{k} folds need at least {k} sequences; --data has {len(names)}"
-                          + (" (use --val DIR for a separate validation set)" if len(names) < 2 else ""),
+    videos = sorted({video_of(n) for n in names})
+    if k > len(videos):
+        what = f"{len(names)} sequences" + (f" of {len(videos)} videos" if len(videos) < len(names) else "")
+        raise MifkitError(f"{k} folds need at least {k} videos; --data has {what}"
+                          + (" (use --val DIR for a separate validation set)" if len(videos) < 2 else ""),
                           key="--folds")
-    return [names[i::k] for i in range(k)]
+    fold_of = {v: i % k for i, v in enumerate(videos)}
+    return [[n for n in names if fold_of[video_of(n)] == i] for i in range(k)]
 
 
 def combined_metric(raw: dict, sequences: list[str], metric: str) -> float:

@@ -90,6 +90,20 @@ def test_tune_writes_best_pipeline_csv_and_plots(cli, setup_files, tmp_path):
     assert not list(out.glob(".trial-*"))  # trial result folders are temporary
 
 
+def test_folds_keep_the_detector_copies_of_a_video_together():
+    from mifkit.tune import make_folds
+
+    names = [f"MOT17-{v:02d}-{d}" for v in (2, 4, 5, 9, 10, 11, 13) for d in ("SDP", "DPM", "FRCNN")]
+    folds = make_folds(names + ["TUD-Campus"], 3)
+    assert sorted(n for f in folds for n in f) == sorted(names + ["TUD-Campus"])
+    for fold in folds:
+        videos = {n.rsplit("-", 1)[0] for n in fold if n.startswith("MOT17")}
+        assert all(f"{v}-{d}" in fold for v in videos for d in ("DPM", "FRCNN", "SDP"))
+    assert folds[0][:3] == ["MOT17-02-DPM", "MOT17-02-FRCNN", "MOT17-02-SDP"]
+    with pytest.raises(MifkitError, match="3 folds need at least 3 videos; --data has 6 sequences of 2 videos"):
+        make_folds(names[:6], 3)
+
+
 def test_fold_combination_equals_trackeval_combined(tmp_path, cli):
     from mifkit.evaluation import evaluate, evaluate_raw
     from mifkit.tune import combined_metric, make_folds
@@ -208,7 +222,7 @@ def test_bad_search_space_is_one_located_line(cli, setup_files, tmp_path, space_
     (("--executor", "ray", "--ray-address", "127.0.0.1:9"), "no Ray cluster answers at '127.0.0.1:9'"),
     (("--executor", "ray", "--ray-address", "not-an-address"), "expected HOST:PORT"),
     (("--ray-address", "127.0.0.1:9"), "--ray-address needs --executor ray"),
-    (("--folds", "3"), "3 folds need at least 3 sequences"),
+    (("--folds", "3"), "3 folds need at least 3 videos"),
     (("--val", str(MINI_SEQ.parent)), "either --folds K or --val DIR"),
 ])
 def test_bad_options_are_one_line(cli, setup_files, tmp_path, extra, expected):

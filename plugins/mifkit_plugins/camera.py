@@ -104,11 +104,15 @@ class EccCameraMotion:
 
     A failure (cv2.error, a non-finite warp, or a correlation below `min_correlation`) returns the identity
     and increments `failures`; `calls` counts every `estimate` call (the first one included).
+
+    `guard` (a `WarpGuard`, optional) also rejects warps that converged but are not a pedestrian camera's
+    frame-to-frame motion, or that the detections contradict; a rejected or failed frame then returns the
+    guard's fallback (the identity, or the last trusted warp) instead of the identity.
     """
 
     def __init__(self, downscale: float | None = None, warp_mode: str = "euclidean", max_iter: int = 100,
                  eps: float = 1e-5, gauss_filt_size: int = 3, mask_boxes: bool = True,
-                 min_correlation: float = 0.7) -> None:
+                 min_correlation: float = 0.7, guard: "WarpGuard | None" = None) -> None:
         if warp_mode not in _WARP_MODES:
             raise ValueError(f"warp_mode must be one of {sorted(_WARP_MODES)}, got {warp_mode!r}")
         if downscale is not None and not downscale >= 1:
@@ -124,6 +128,7 @@ class EccCameraMotion:
         self.gauss_filt_size = int(gauss_filt_size)
         self.mask_boxes = bool(mask_boxes)
         self.min_correlation = float(min_correlation)
+        self.guard = guard
         self.calls = 0
         self.failures = 0
         self.last_correlation: float | None = None
@@ -135,6 +140,9 @@ class EccCameraMotion:
         self._prev_mask: np.ndarray | None = None
         self._full_shape: tuple[int, int] | None = None
         self._small_size: tuple[int, int] | None = None  # (width, height) of the working image
+        self._prev_boxes: np.ndarray | None = None  # full-resolution detections of the previous frame
+        if getattr(self, "guard", None) is not None:
+            self.guard.reset()
 
     @property
     def effective_downscale(self) -> tuple[float, float] | None:
@@ -204,11 +212,19 @@ class EccCameraMotion:
         self.last_correlation = None
         small = self._prepare(frame_bgr)
         mask = self._mask(boxes)
-        prev, prev_mask = self._prev, self._prev_mask
+        prev, prev_mask, prev_boxes = self._prev, self._prev_mask, self._prev_boxes
         self._prev, self._prev_mask = small, mask  # the next frame is aligned to this one, whatever happens
+        self._prev_boxes = None if boxes is None else np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
         if prev is None:
             return identity_warp()
+        A = self._align(prev, prev_mask, small, mask)
+        if self.guard is None:
+            return identity_warp() if A is None else A
+        h, w = self._full_shape
+        return self.guard(A, w, h, prev_boxes, self._prev_boxes)
 
+    def _align(self, prev: np.ndarray, prev_mask, small: np.ndarray, mask) -> np.ndarray | None:
+        """ECC from the previous working image to this one, in full-resolution pixels; None on failure."""
         W = np.eye(2, 3, dtype=np.float32)
         criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, self.max_iter, self.eps)
         mode = _WARP_MODES[self.warp_mode]
@@ -224,13 +240,119 @@ class EccCameraMotion:
                 cc, W = cv2.findTransformECC(prev, small, W, mode, criteria, mask, self.gauss_filt_size)
         except cv2.error:
             self.failures += 1
-            return identity_warp()
+            return None
         self.last_correlation = float(cc)
         W = np.asarray(W, dtype=np.float64)
         if not np.isfinite(W).all() or not math.isfinite(cc) or cc < self.min_correlation:
             self.failures += 1
-            return identity_warp()
+            return None
         return self._to_full(W)
+
+
+def _best_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(len(a),) the highest IoU of each box of `a` with any box of `b` (both (N, 4) x1, y1, x2, y2)."""
+    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0).max(axis=1)
+
+
+def warp_plausibility(A: np.ndarray, width: int, height: int) -> tuple[float, float, float, float]:
+    """(zoom change |s - 1|, anisotropy s_max / s_min - 1, |rotation| in degrees, centre shift / width) of a warp.
+
+    `s` is the geometric mean of the singular values of the linear part (the zoom), the anisotropy its shear
+    and aspect change, and the shift is how far the image centre moves (so a rotation about the top-left
+    origin is not counted as a translation): measures a
+    pedestrian camera bounds frame to frame (on the MOT17/MOT20 GMC files: zoom <= 3.6 %, no shear,
+    rotation <= 2.6 deg, centre shift <= 0.06 of the width, even on the hand-held and vehicle cameras).
+    """
+    L = A[:, :2]
+    s_max, s_min = np.linalg.svd(L, compute_uv=False)
+    scale = math.sqrt(max(s_max * s_min, 0.0))
+    aniso = s_max / s_min - 1.0 if s_min > 0 else math.inf
+    rot = abs(math.degrees(math.atan2(L[1, 0] - L[0, 1], L[0, 0] + L[1, 1])))
+    centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    shift = float(np.linalg.norm(L @ centre + A[:, 2] - centre))
+    return abs(scale - 1.0), aniso, rot, shift / width
+
+
+class WarpGuard:
+    """Decides whether a converged ECC warp can be trusted, and what a frame gets when it cannot.
+
+    A warp is rejected when it is implausible for a pedestrian camera (zoom, shear, rotation or shift per
+    frame beyond the bounds; `warp_plausibility`) or when the detections contradict it: warping the
+    previous frame's detections must not move them clearly further from this frame's detections than
+    leaving them in place does (the median best IoU may drop by at most `max_iou_drop`; needs at least
+    `min_boxes` boxes in both frames). People move little between two frames, so a warp that throws every
+    box off its person is the camera stage's error, not the scene's.
+
+    On a rejected or failed frame, `fallback` "identity" assumes a still camera for that frame; "previous"
+    repeats the last trusted warp (a camera panning smoothly), for at most `max_repeat` frames in a row,
+    then the identity.
+    """
+
+    def __init__(self, max_scale_change: float = 0.05, max_anisotropy: float = 0.05, max_rotation: float = 3.0,
+                 max_translation: float = 0.1, max_iou_drop: float = 0.1, min_boxes: int = 3,
+                 fallback: str = "identity", max_repeat: int = 5) -> None:
+        if fallback not in ("identity", "previous"):
+            raise ValueError(f"fallback must be 'identity' or 'previous', got {fallback!r}")
+        self.max_scale_change = float(max_scale_change)
+        self.max_anisotropy = float(max_anisotropy)
+        self.max_rotation = float(max_rotation)
+        self.max_translation = float(max_translation)
+        self.max_iou_drop = float(max_iou_drop)
+        self.min_boxes = int(min_boxes)
+        self.fallback = fallback
+        self.max_repeat = int(max_repeat)
+        self.failed = 0  # frames ECC itself failed on (counted by the estimator as failures too)
+        self.implausible = 0
+        self.disagreements = 0
+        self.fallbacks = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self._last: np.ndarray | None = None
+        self._repeats = 0
+
+    def plausible(self, A: np.ndarray, width: int, height: int) -> bool:
+        scale, aniso, rot, shift = warp_plausibility(A, width, height)
+        return (scale <= self.max_scale_change and aniso <= self.max_anisotropy and rot <= self.max_rotation
+                and shift <= self.max_translation)
+
+    def agrees(self, A: np.ndarray, prev_boxes: np.ndarray | None, boxes: np.ndarray | None) -> bool:
+        if self.max_iou_drop >= 1.0 or prev_boxes is None or boxes is None:
+            return True
+        if len(prev_boxes) < self.min_boxes or len(boxes) < self.min_boxes:
+            return True
+        from mifkit.geometry import warp_boxes
+
+        still = float(np.median(_best_iou(prev_boxes, boxes)))
+        moved = float(np.median(_best_iou(warp_boxes(prev_boxes, A), boxes)))
+        return moved >= still - self.max_iou_drop
+
+    def __call__(self, A: np.ndarray | None, width: int, height: int, prev_boxes: np.ndarray | None,
+                 boxes: np.ndarray | None) -> np.ndarray:
+        if A is None:
+            self.failed += 1
+        elif not self.plausible(A, width, height):
+            self.implausible += 1
+            A = None
+        elif not self.agrees(A, prev_boxes, boxes):
+            self.disagreements += 1
+            A = None
+        if A is not None:
+            self._last, self._repeats = A, 0
+            return A
+        self.fallbacks += 1
+        if self.fallback == "previous" and self._last is not None and self._repeats < self.max_repeat:
+            self._repeats += 1
+            return self._last.copy()
+        return identity_warp()
 
 
 # ---------------------------------------------------------------------------------------------- stages
@@ -259,11 +381,26 @@ class EccParams:
                                          "alignment, so walking people do not drag the estimate (more accurate "
                                          "camera motion; for tracking, see docs/motion.md)")
     min_correlation: float = param(0.7, "a final correlation below this counts as a non-convergence "
-                                        "(identity returned); 0 disables the check", ge=0.0, le=1.0)
+                                        "(the fallback warp is used); 0 disables the check", ge=0.0, le=1.0)
+    max_scale_change: float = param(0.05, "a warp whose zoom differs from 1 by more than this per frame is "
+                                          "not trusted", ge=0.0)
+    max_anisotropy: float = param(0.05, "a warp whose linear part stretches one direction more than the other "
+                                        "by more than this (shear, aspect change) is not trusted", ge=0.0)
+    max_rotation: float = param(3.0, "a warp rotating by more than this many degrees per frame is not trusted",
+                                ge=0.0)
+    max_translation: float = param(0.1, "a warp shifting the image by more than this fraction of its width per "
+                                        "frame is not trusted", ge=0.0)
+    max_iou_drop: float = param(0.1, "a warp that lowers the median best IoU of the previous frame's detections "
+                                     "with this frame's by more than this (against no warp) is not trusted; "
+                                     "1 disables the check", ge=0.0, le=1.0)
+    fallback: Literal["identity", "previous"] = param(
+        "identity", "warp of a frame whose estimate is not trusted: the identity (still camera) or the last "
+                    "trusted warp (for at most 5 frames in a row)")
 
 
 class EccCamera(CameraStage[EccParams]):
-    """Frame-to-frame camera warp by ECC maximisation (cv2.findTransformECC); identity on failure."""
+    """Frame-to-frame camera warp by ECC maximisation (cv2.findTransformECC); a warp it cannot trust
+    (`WarpGuard`) is replaced by the fallback for that frame."""
 
     name = "ecc"
     Params = EccParams
@@ -279,13 +416,21 @@ class EccCamera(CameraStage[EccParams]):
         self.ecc = EccCameraMotion(downscale=params.downscale, warp_mode=params.warp_mode,
                                    max_iter=params.max_iter, eps=params.eps,
                                    gauss_filt_size=params.gauss_filt_size, mask_boxes=params.mask_detections,
-                                   min_correlation=params.min_correlation)
+                                   min_correlation=params.min_correlation,
+                                   guard=WarpGuard(max_scale_change=params.max_scale_change,
+                                                   max_anisotropy=params.max_anisotropy,
+                                                   max_rotation=params.max_rotation,
+                                                   max_translation=params.max_translation,
+                                                   max_iou_drop=params.max_iou_drop, fallback=params.fallback))
 
     def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
         return self.ecc.estimate(frame.image(), detections.boxes)
 
     def stats(self) -> dict[str, float | int]:
-        return {"ecc_calls": self.ecc.calls, "ecc_nonconvergences": self.ecc.failures}
+        guard = self.ecc.guard
+        return {"ecc_calls": self.ecc.calls, "ecc_nonconvergences": self.ecc.failures,
+                "ecc_implausible": guard.implausible, "ecc_disagreements": guard.disagreements,
+                "ecc_fallbacks": guard.fallbacks}
 
 
 @hookimpl

@@ -29,6 +29,10 @@ class LifecycleParams:
     interpolate_max_gap: int = param(0, "post-processing: fill gaps of at most this many missing frames inside a "
                                         "trajectory by linear interpolation of the boxes (0: off; not in the "
                                         "paper, which only removes short trajectories)", ge=0, le=MAX_AGE)
+    interpolate_min_score: float | None = param(
+        None, "post-processing: a gap is filled only when the rows on both sides come from detections whose "
+              "normalised score is at least this (null: every gap up to interpolate_max_gap); rows without a "
+              "detection score count as below it", ge=0.0, le=1.0)
     output_box: Literal["state", "detection"] = param(
         "state", "box written for a matched track: the motion estimate after update, or the detection")
 
@@ -43,11 +47,19 @@ class DefaultLifecycle(LifecycleStage[LifecycleParams]):
         super().__init__(params, sequence)
         self._confirmed: list[np.ndarray] = []
         self.birth_score = params.min_birth_score
+        # Normalised scores of the detections that own a reported row, per frame (see `row_scores`).
+        self._row_norm: dict[int, np.ndarray] = {}
 
     def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
-        if self.birth_score is None:
-            return unmatched
-        return unmatched[detections.scores[unmatched] >= self.birth_score]
+        born = unmatched if self.birth_score is None else unmatched[detections.scores[unmatched] >= self.birth_score]
+        if self.params.interpolate_max_gap > 0 and self.params.interpolate_min_score is not None:
+            # Every detection that is not left unmatched here is matched to a track or starts one, and every
+            # such track reports a row this frame (`report`): their normalised scores are this frame's rows'.
+            owned = np.ones(len(detections), dtype=bool)
+            owned[unmatched] = False
+            owned[born] = True
+            self._row_norm[frame.index] = np.sort(detections.scores[owned])
+        return born
 
     def report(self, tracks: TrackView, frame: Frame) -> np.ndarray:
         newly = tracks.hits == self.params.min_hits  # confirmed by this frame's match
@@ -73,15 +85,43 @@ class DefaultLifecycle(LifecycleStage[LifecycleParams]):
         ids, counts = np.unique(rows[:, 1], return_counts=True)
         rows = rows[np.isin(rows[:, 1], ids[counts >= self.params.min_length])]
         if self.params.interpolate_max_gap > 0:
-            rows = interpolate_gaps(rows, self.params.interpolate_max_gap)
+            ends = None
+            if self.params.interpolate_min_score is not None:
+                ends = row_scores(rows, self._row_norm) >= self.params.interpolate_min_score
+            rows = interpolate_gaps(rows, self.params.interpolate_max_gap, ends)
         return rows
 
 
-def interpolate_gaps(rows: np.ndarray, max_gap: int) -> np.ndarray:
+def row_scores(rows: np.ndarray, norm_by_frame: dict[int, np.ndarray]) -> np.ndarray:
+    """(R,) normalised detection score of each result row, NaN where it cannot be known.
+
+    Rows carry raw scores; the tracker normalises them per frame with a map that is monotone within the
+    frame (an anchor curve, or the running rank), so sorting a frame's rows by raw score and its owned
+    detections by normalised score pairs them exactly (equal raw scores have equal normalised ones). A frame
+    whose row count differs from its owned detections (rows from predicted boxes, e.g. a refine stage) gets
+    NaN, which `interpolate_gaps` treats as a low score.
+    """
+    out = np.full(len(rows), np.nan)
+    if not len(rows):
+        return out
+    order = np.lexsort((rows[:, 6], rows[:, 0]))
+    frames = rows[order, 0]
+    starts = np.flatnonzero(np.r_[True, frames[1:] != frames[:-1]])
+    stops = np.r_[starts[1:], len(frames)]
+    for lo, hi in zip(starts.tolist(), stops.tolist()):
+        norm = norm_by_frame.get(int(frames[lo]))
+        if norm is not None and len(norm) == hi - lo:
+            out[order[lo:hi]] = norm
+    return out
+
+
+def interpolate_gaps(rows: np.ndarray, max_gap: int, ends: np.ndarray | None = None) -> np.ndarray:
     """Add linearly interpolated rows for gaps of 1..max_gap missing frames within each identity.
 
-    `rows` (R, 7): frame, id, x1, y1, x2, y2, score. Interpolated rows take the smaller score of the two
-    ends. The result is sorted by (frame, id), like the runner's rows.
+    `rows` (R, 7): frame, id, x1, y1, x2, y2, score. `ends` (R,) bool, optional: rows a gap may start or
+    end at (e.g. rows of confident detections); a gap with either side False stays a gap, so a track that
+    only lived on low-score boxes is not stretched over frames where nothing supported it. Interpolated
+    rows take the smaller score of the two ends. The result is sorted by (frame, id), like the runner's rows.
     """
     if len(rows) < 2:
         return rows
@@ -89,7 +129,11 @@ def interpolate_gaps(rows: np.ndarray, max_gap: int) -> np.ndarray:
     r = rows[order]
     same = r[1:, 1] == r[:-1, 1]
     missing = (r[1:, 0] - r[:-1, 0] - 1).astype(np.int64)
-    fill = np.flatnonzero(same & (missing >= 1) & (missing <= max_gap))
+    ok = same & (missing >= 1) & (missing <= max_gap)
+    if ends is not None:
+        e = np.asarray(ends, dtype=bool)[order]
+        ok &= e[1:] & e[:-1]
+    fill = np.flatnonzero(ok)
     if len(fill) == 0:
         return rows
     counts = missing[fill]
