@@ -205,6 +205,12 @@ def _optional_commands(sub, argv: list[str]) -> None:
         reid_cli.register(sub)
     else:
         sub.add_parser("reid", help="person re-identification models (train / evaluate)")
+    if "refine" in argv:  # torch too, like reid
+        from mifkit.refine import cli as refine_cli
+
+        refine_cli.register(sub)
+    else:
+        sub.add_parser("refine", help="the refine stage's box-regression head (train / evaluate)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,7 +22,7 @@ from mifkit.plugins import Registry
 from mifkit.stages import KINDS
 
 TOP_KEYS = ("name", "description", "extends", "detections") + KINDS
-OPTIONAL_KINDS = {"camera": "none", "blocking": "none", "reid": "none", "appearance": "none"}
+OPTIONAL_KINDS = {"camera": "none", "blocking": "none", "reid": "none", "appearance": "none", "refine": "none"}
 
 Key = tuple[str, ...]
 Locations = dict[Key, tuple[str, int | None]]

@@ -13,6 +13,9 @@ Kinds, in the order the runner calls them each frame:
   appearance  -> per-track feature history, appearance distance for candidate pairs
   association -> combine the distances, solve the assignment over the candidate graph
   lifecycle   -> birth, death, which tracks are reported, post-processing of the result
+  refine      -> (optional, after motion, before blocking) Algorithm 1's Regress_and_Classify: each
+                 track's predicted box regressed on the image and scored as person or not. Listed
+                 last in KINDS so that existing pipelines print (`mifkit show`) in their old order.
 See docs/architecture.md for the full contract.
 """
 
@@ -35,7 +38,7 @@ TrackColumns = dict[str, np.ndarray]
 The runner appends rows for new tracks and drops rows of dead tracks, in every stage's columns at
 once; a stage may replace or mutate its own arrays but must keep the first axis equal to T."""
 
-KINDS = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle")
+KINDS = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle", "refine")
 
 
 @dataclass(frozen=True)
@@ -224,6 +227,35 @@ class MotionStage(Stage[P]):
         raise NotImplementedError
 
 
+@dataclass(frozen=True)
+class RefinePolicy:
+    """How the tracker acts on a refine stage's output (docs/paper.md, Algorithm 1)."""
+
+    min_person_score: float  # a regressed track scored below this, matched by no detection, ends
+    birth_iou: float  # an unmatched detection overlapping a kept refined box above this starts no track
+    update_unmatched: bool  # a track no detection matched takes its refined box as its new position
+    max_lost: int  # only confirmed tracks missed for at most this many frames are regressed
+
+
+class RefineStage(Stage[P]):
+    """Regress each track's predicted box onto the person in the new image and score it.
+
+    Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
+    `max_lost`); the tracker reads them through `policy()`."""
+
+    kind = "refine"
+    needs_images = True
+
+    def refine(self, frame: Frame, track_boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(refined boxes (T, 4), person scores (T,) in [0, 1]) for the predicted `track_boxes` (T, 4)."""
+        raise NotImplementedError
+
+    def policy(self) -> RefinePolicy:
+        p = self.params
+        return RefinePolicy(float(p.min_person_score), float(p.birth_iou), bool(p.update_unmatched),  # type: ignore[attr-defined]
+                            int(p.max_lost))  # type: ignore[attr-defined]
+
+
 class BlockingStage(Stage[P]):
     kind = "blocking"
 
@@ -320,5 +352,6 @@ KIND_BASES: dict[str, type[Stage[Any]]] = {
     "appearance": AppearanceStage,
     "association": AssociationStage,
     "lifecycle": LifecycleStage,
+    "refine": RefineStage,
     "detector": DetectorStage,
 }

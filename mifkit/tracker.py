@@ -18,19 +18,19 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Union
+from typing import Callable, Iterable, Union, cast
 
 import numpy as np
 
 from mifkit.config import DetectionParams, Pipeline
-from mifkit.geometry import nms
+from mifkit.geometry import iou_matrix, nms
 from mifkit.plugins import Registry
 from mifkit.scores import ScoreScale, make_score_scale
-from mifkit.stages import (KINDS, AssociationInput, Candidates, Detections, Embeddings, Frame, Matches, SequenceInfo,
-                           Stage)
+from mifkit.stages import (KINDS, AssociationInput, Candidates, Detections, Embeddings, Frame, Matches, RefinePolicy,
+                           RefineStage, SequenceInfo, Stage)
 from mifkit.tracks import TrackStore
 
-TIMED = ("camera", "motion", "blocking", "reid", "appearance", "association", "lifecycle")
+TIMED = ("camera", "motion", "refine", "blocking", "reid", "appearance", "association", "lifecycle")
 ImageInput = Union[np.ndarray, Callable[[], np.ndarray], None]
 _EMPTY_IDX = np.zeros(0, dtype=np.intp)
 
@@ -175,6 +175,8 @@ class Tracker:
         self.uses_camera_motion = bool(getattr(self._motion, "uses_camera_motion", False))
         self._dof = getattr(self._motion, "distance_dof", 4)
         self._use_reid = self._reid.active
+        self._refine = cast(RefineStage, s["refine"])
+        self._refine_policy: RefinePolicy | None = self._refine.policy() if self._refine.active else None
         self._use_det_boxes = self._lifecycle.output_boxes() == "detection"
         det = self.pipeline.detections
         self._filter = DetectionFilter(det, make_score_scale(self.score_scale_name, det.score_anchors))
@@ -232,6 +234,15 @@ class Tracker:
         pred = motion.boxes(mstate) if n_tracks else np.zeros((0, 4))
         t2 = clock()
         timers["motion"] += t2 - t1
+        # Algorithm 1's B_t, S_t <- Regress_and_Classify: refined boxes replace the predictions for
+        # blocking and association; `refined` kept their person score, `doubtful` did not
+        refined = doubtful = _EMPTY_IDX
+        policy = self._refine_policy
+        if policy is not None and n_tracks:
+            pred, refined, doubtful = self._regress(frame, pred)
+            t2b = clock()
+            timers["refine"] += t2b - t2
+            t2 = t2b
 
         n_dets = len(dets)
         emb = None
@@ -270,6 +281,14 @@ class Tracker:
             motion.update(mstate, m_rows, dets.boxes[m_dets], frame)
             store.core["hits"][m_rows] += 1
             store.core["time_since_update"][m_rows] = 0
+        ended = _EMPTY_IDX
+        if len(refined) or len(doubtful):
+            ended = doubtful[~np.isin(doubtful, m_rows)]  # a detection match overrules the classifier
+            if policy is not None and policy.update_unmatched:
+                carried = refined[~np.isin(refined, m_rows)]  # Tracktor: the regressed box is the position
+                if len(carried):
+                    motion.update(mstate, carried, pred[carried], frame)
+                    store.core["time_since_update"][carried] = 0
         t8 = clock()
         timers["motion"] += t8 - t7
         if use_reid and len(m_rows):
@@ -280,6 +299,10 @@ class Tracker:
         if n_dets:  # births
             unmatched = np.ones(n_dets, dtype=bool)
             unmatched[m_dets] = False
+            if policy is not None and len(refined) and unmatched.any():  # NMS([B_t, D_t])
+                free = unmatched.nonzero()[0]  # a detection on a refined track's person starts nothing
+                covered = iou_matrix(dets.boxes[free], pred[refined]).max(axis=1) > policy.birth_iou
+                unmatched[free[covered]] = False
             new = lifecycle.spawn(dets, unmatched.nonzero()[0], frame)
             if len(new):
                 t10 = clock()
@@ -297,7 +320,7 @@ class Tracker:
                 m_dets = np.concatenate([m_dets, new])
         t12 = clock()
 
-        tracks = self._report(frame, dets, raw, input_rows, m_rows, m_dets)
+        tracks = self._report(frame, dets, raw, input_rows, m_rows, m_dets, ended)
         timers["lifecycle"] += clock() - t12
         self.timings.frames += 1
         self.timings.loop_seconds += clock() - start
@@ -393,8 +416,31 @@ class Tracker:
         self.last_camera_warp = warp
         return warp
 
+    def _regress(self, frame: Frame, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Refine the confirmed tracks seen within `max_lost` frames: (boxes for association, rows
+        whose refined box is kept, rows whose person score fell below `min_person_score`)."""
+        policy = self._refine_policy
+        assert policy is not None
+        view = self._store.view()
+        rows = (self._lifecycle.confirmed(view, frame) & (view.time_since_update <= policy.max_lost + 1)).nonzero()[0]
+        if not len(rows):
+            return pred, _EMPTY_IDX, _EMPTY_IDX
+        boxes, person = self._refine.refine(frame, pred[rows])
+        boxes, person = np.asarray(boxes, dtype=np.float64), np.asarray(person, dtype=np.float64)
+        n = len(rows)
+        finite = np.isfinite(boxes).all() and np.isfinite(person).all()
+        if boxes.shape != (n, 4) or person.shape != (n,) or not finite:
+            from mifkit.errors import MifkitError
+
+            raise MifkitError(f"refine stage '{self._refine.name}' returned boxes {boxes.shape} and scores "
+                              f"{person.shape} for {n} tracks (expected finite ({n}, 4) and ({n},))", key="refine.use")
+        good = (person >= policy.min_person_score) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        pred = pred.copy()
+        pred[rows[good]] = boxes[good]
+        return pred, rows[good], rows[~good]
+
     def _report(self, frame: Frame, dets: Detections, raw: np.ndarray, input_rows: np.ndarray | None,
-                m_rows: np.ndarray, m_dets: np.ndarray) -> Tracks:
+                m_rows: np.ndarray, m_dets: np.ndarray, ended: np.ndarray = _EMPTY_IDX) -> Tracks:
         """Rows of this frame for the offline result, the confirmed ones for the caller; deaths."""
         store = self._store
         f = frame.index
@@ -428,7 +474,11 @@ class Tracker:
                     origin = np.where(origin >= 0, input_rows[origin], -1)
                 tracks = Tracks(f, block[sel, 1].astype(np.int64), block[sel, 2:6].copy(), block[sel, 6].copy(),
                                 origin.astype(np.intp))
-        store.keep(lifecycle.keep(view, frame))
+        keep = lifecycle.keep(view, frame)
+        if len(ended):
+            keep = keep.copy()
+            keep[ended] = False
+        store.keep(keep)
         return tracks
 
 
