@@ -1,6 +1,6 @@
 # The full MIFT tracker (paper Sec. 3): motion integration (MI Kalman + ECC camera warp), the 3D
-# integral-image blocking, ReID features fused adaptively per candidate pair (Eq. 8-9) and the
-# combined cost d = w d_m + (1 - w) d_a, w = miss_rate ** time_gap (Eq. cost).
+# integral-image blocking, ReID features fused adaptively per candidate pair (Eq. 10-11) and the
+# combined cost d = w d_m + (1 - w) d_a, w = miss_rate ** time_gap (Eq. 13).
 #   mifkit run pipelines/mift.yaml --data examples/data/TUD-Campus --out runs/demo
 # ReID: the pretrained OSNet x0.25 shipped in the package. The paper's own model (reid: mifnet,
 # checkpoint mifkit/weights/mifnet_market.pt) is the variant mift_mifnet.yaml: 3x faster, but its

@@ -14,7 +14,7 @@
 All convolutions are dense (no depthwise convs): at these widths a pointwise + depthwise variant was not clearly
 faster on the CPU in a quick comparison, so the simpler form was kept.
 
-The multi-task loss (paper Eq. 6) is :func:`mifnet_loss`.
+The multi-task loss (paper Eq. 9; L_a is Eq. 8) is :func:`mifnet_loss`.
 """
 
 from __future__ import annotations
@@ -144,7 +144,7 @@ def mifnet_loss(logits: torch.Tensor, labels: torch.Tensor, vis_pred: torch.Tens
                 phi: float, vis_weight: torch.Tensor | None = None, label_smoothing: float = 0.0,
                 embedding: torch.Tensor | None = None, teacher: torch.Tensor | None = None,
                 distill_weight: float = 0.0) -> LossTerms:
-    """Paper Eq. 6, ``L = L_a + (phi / N) * sum_i w_i (v_i - v*_i)^2``, plus an optional distillation term.
+    """Paper Eq. 9, ``L = L_a + (phi / N) * sum_i w_i (v_i - v*_i)^2``, plus an optional distillation term.
 
     * ``L_a``: softmax cross-entropy over identities (mean over the batch; optional label smoothing).
     * visibility: ``N`` counts the samples with a known target (NaN targets are left out); ``w_i`` are optional

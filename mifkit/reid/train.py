@@ -5,7 +5,7 @@ is a flag.  Training is seeded and deterministic on the CPU: fixed torch / numpy
 ``torch.use_deterministic_algorithms``, and an augmentation RNG derived from ``(seed, epoch, sample index)``, so the
 result does not depend on the number of data-loader workers.
 
-Loss (paper Eq. 6 plus an optional distillation term, see :func:`mifkit.reid.mifnet.mifnet_loss`)::
+Loss (paper Eq. 9 plus an optional distillation term, see :func:`mifkit.reid.mifnet.mifnet_loss`)::
 
     L = CE(identity) + (phi / N) * sum_i w_i (v_i - v*_i)^2 + lambda_d * mean_i (1 - cos(e_i, t_i))
 

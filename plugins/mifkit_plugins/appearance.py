@@ -16,7 +16,7 @@ turned into one feature to compare with a candidate detection (cosine distance, 
 
     avg     the mean of the history, re-normalised
     latest  the newest history entry
-    fusion  the paper's adaptive fusion (Sec. 3.3, Eq. 8-9), per (track, candidate) pair: for every
+    fusion  the paper's adaptive fusion (Sec. 3.3, Eq. 10-11), per (track, candidate) pair: for every
             history entry k, the differences to the candidate in scale |log h_c - log h_k|, aspect
             |log a_c - log a_k|, visibility |v_c - v_k| and time t_c - t_k are min-max normalised
             over the track's filled slots (for that pair), summed with weights lambda_1..4 into d_k;
@@ -58,10 +58,10 @@ class HistoryParams:
 
 @dataclass(frozen=True)
 class FusionParams(HistoryParams):
-    lambda_scale: float = param(1.0, "weight of the (min-max normalised) scale difference, Eq. 8 lambda_1", ge=0.0)
-    lambda_aspect: float = param(1.0, "weight of the aspect-ratio difference, Eq. 8 lambda_2", ge=0.0)
-    lambda_visibility: float = param(1.0, "weight of the visibility difference, Eq. 8 lambda_3", ge=0.0)
-    lambda_time: float = param(1.0, "weight of the time difference, Eq. 8 lambda_4", ge=0.0)
+    lambda_scale: float = param(1.0, "weight of the (min-max normalised) scale difference, Eq. 10 lambda_1", ge=0.0)
+    lambda_aspect: float = param(1.0, "weight of the aspect-ratio difference, Eq. 10 lambda_2", ge=0.0)
+    lambda_visibility: float = param(1.0, "weight of the visibility difference, Eq. 10 lambda_3", ge=0.0)
+    lambda_time: float = param(1.0, "weight of the time difference, Eq. 10 lambda_4", ge=0.0)
 
 
 HistoryP = TypeVar("HistoryP", bound=HistoryParams)

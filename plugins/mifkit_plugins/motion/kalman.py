@@ -1,4 +1,5 @@
-"""Kalman motion stages of the paper (Table 1 rows): `kalman`, `kalman_ecc` (Eq. 2) and `mi` (Eq. 3-4).
+"""Kalman motion stages of the paper (Table 1 rows): `kalman`, `kalman_ecc` (Eq. 2, with a departure: the
+covariance is warped too, docs/paper.md) and `mi` (Eq. 3-4).
 
 All three share the batched filter of `kalman_core` over ``[cx, cy, w, h, vcx, vcy, vw, vh]`` and differ
 only in the per-frame prior:
@@ -111,7 +112,7 @@ class KalmanMotion(MotionStage[KalmanP]):
 
 
 class KalmanEccMotion(KalmanMotion[KalmanP]):
-    """Kalman+ECC (Eq. 2): Kalman predict, then the camera warp applied to the state and its covariance."""
+    """Kalman+ECC (Eq. 2 warps the state; warping the covariance as well is mifkit's departure)."""
 
     name = "kalman_ecc"
     Params = KalmanParams

@@ -10,7 +10,7 @@ in pixels per *unit time* where one frame lasts ``dt`` (the paper's time step, 0
 ``Q`` and ``R`` the absolute scale of ``dt`` only rescales the velocity; together with the process noise
 of the velocity it sets how fast the filter follows a change of speed.
 
-Prior (paper Eq. 2)::
+Prior (paper Eq. 2 for ``G = F``; with the warp, ``J`` on the covariance is mifkit's departure, docs/paper.md)::
 
     s' = G s + b,   P' = alpha * G P G^T + Q'
 
