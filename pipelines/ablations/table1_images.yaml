@@ -9,3 +9,7 @@ rows:
   - {label: Kalman, pipeline: ../kalman_mif.yaml}
   - {label: Kalman+ECC, pipeline: ../kalman_ecc.yaml, set: ["camera.use=ecc"]}
   - {label: MI, pipeline: ../mi.yaml, set: ["camera.use=ecc"]}
+  # Algorithm 1's Regress_and_Classify on top of MI: the refine head (docs/paper.md); weights
+  # default to the shipped head, which saw every image sequence: pass a fold's checkpoint with
+  # --set refine.params.weights=... for held-out figures (docs/results.md, "Refine")
+  - {label: MI+Refine, pipeline: ../mi.yaml, set: ["camera.use=ecc", "refine.use=head", "refine.params.num_threads=1"]}

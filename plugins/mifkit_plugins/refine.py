@@ -39,8 +39,9 @@ class NoRefine(RefineStage[NoParams]):
 
 @dataclass(frozen=True)
 class RefinePolicyParams:
-    min_person_score: float = param(0.3, "a regressed track whose person score falls below this ends, unless a "
-                                         "detection matches it in the same frame (Tracktor's classification)",
+    min_person_score: float = param(0.5, "a regressed track whose person score falls below this ends, unless a "
+                                         "detection matches it in the same frame (Tracktor's classification; "
+                                         "0.5 is its sigma_active)",
                                     ge=0.0, le=1.0)
     birth_iou: float = param(0.5, "NMS([B_t, D_t]): an unmatched detection overlapping a kept refined track box "
                                   "above this IoU starts no new track", ge=0.0, le=1.0)

@@ -1,0 +1,18 @@
+# MIFT with Algorithm 1's Regress_and_Classify step (paper Sec. 3, Tracktor's regression): after the
+# motion prediction, each confirmed track's box is regressed onto the person in the new image by the
+# refine head trained here (mifkit/weights/refine_head.pt, `mifkit refine train`, docs/paper.md)
+# and scored as person or not. Refined boxes steer blocking and association; a track missed by the
+# detector but still on a person keeps its regressed box (update_unmatched); a track scored below
+# min_person_score that no detection matches ends; detections on a refined track start no new one.
+#   mifkit run pipelines/mift_refine.yaml --data examples/data/TUD-Campus --out runs/refine
+name: mift_refine
+description: MIFT + refine head (Regress_and_Classify and NMS([B_t, D_t]) of Algorithm 1).
+extends: mift.yaml
+refine:
+  use: head
+  params:
+    num_threads: 1
+    min_person_score: 0.5   # Tracktor's sigma_active
+    birth_iou: 0.5
+    update_unmatched: true
+    max_lost: 0

@@ -1,0 +1,286 @@
+"""The refine stage (Algorithm 1's Regress_and_Classify): head geometry, training and evaluation on
+the bundled TUD-Campus, the tracker's use of refined boxes and scores, the onnx slot, bad inputs."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from helpers import ROOT, TUD_CAMPUS
+from mifkit.params import param
+from mifkit.plugins import build_registry, hookimpl
+from mifkit.refine.data import NEGATIVE, POSITIVE, JitterConfig, footage, jitter, sequence_pairs
+from mifkit.refine.evaluate import roc_auc
+from mifkit.refine.head import RefineHeadConfig, crop_context, decode, encode
+from mifkit.stages import Frame, RefineStage, SequenceInfo
+from mifkit.tracker import Tracker
+from mifkit_plugins.refine import OnnxRefine, OnnxRefineParams, RefinePolicyParams
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
+
+
+# ----------------------------------------------------------------------------- head geometry
+
+
+def test_deltas_round_trip_and_clamp():
+    boxes = np.array([[10.0, 20.0, 40.0, 100.0], [0.0, 0.0, 5.0, 9.0]])
+    gt = np.array([[14.0, 18.0, 46.0, 110.0], [1.0, -2.0, 7.0, 8.0]])
+    np.testing.assert_allclose(decode(boxes, encode(boxes, gt)), gt, atol=1e-4)
+    huge = decode(boxes[:1], np.array([[0.0, 0.0, 100.0, -100.0]]))  # log-scale deltas clamp at e^+-1
+    np.testing.assert_allclose([huge[0, 2] - huge[0, 0], huge[0, 3] - huge[0, 1]], [30 * np.e, 80 / np.e])
+
+
+def test_context_crop_maps_the_box_to_the_centre_and_pads_outside():
+    image = np.zeros((100, 200, 3), dtype=np.uint8)
+    image[40:60, 90:100] = 255  # a white box 10 x 20 at x 90..100, y 40..60
+    cfg = RefineHeadConfig(input_size=(40, 20), context=2.0)
+    crop = crop_context(image, np.array([[90.0, 40.0, 100.0, 60.0], [-30.0, -40.0, -10.0, 0.0]]), cfg)
+    white = crop[0, :, :, 0] > 127
+    rows, cols = white.any(axis=1).nonzero()[0], white.any(axis=0).nonzero()[0]
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (10, 29, 5, 14)  # the middle half of the crop
+    assert (crop[1] == 114).all()  # entirely outside the frame: grey
+
+
+def test_jitter_pairs_label_visible_people_and_background():
+    cfg = JitterConfig()
+    pairs = sequence_pairs(TUD_CAMPUS, RefineHeadConfig(), cfg, seed=3, max_boxes=40)
+    again = sequence_pairs(TUD_CAMPUS, RefineHeadConfig(), cfg, seed=3, max_boxes=40)
+    assert np.array_equal(pairs.crops, again.crops) and np.array_equal(pairs.proposals, again.proposals)
+    assert pairs.crops.shape[1:] == (96, 48, 3)
+    from mifkit.geometry import pair_iou
+
+    iou = pair_iou(pairs.proposals, pairs.gt)
+    pos = pairs.label == POSITIVE
+    assert pos.sum() > 40 and (iou[pos] >= cfg.positive_iou).all()
+    background = (pairs.label == NEGATIVE) & ~pairs.regress
+    assert background.sum() >= 30 and (iou[background] == 1).all()  # background pairs carry themselves as gt
+    assert footage("MOT16-05-30") == footage("MOT17-05-FRCNN") != footage("TUD-Campus")
+    rng = np.random.default_rng(0)
+    boxes = np.tile([[100.0, 100.0, 150.0, 250.0]], (4000, 1))
+    moved = jitter(boxes, JitterConfig(lost_prob=0.0), rng)
+    dx = (moved[:, 0] + moved[:, 2]) / 2 - 125
+    assert np.std(dx) == pytest.approx(0.10 * 50, rel=0.1)
+
+
+def test_roc_auc_counts_pairs_with_ties_as_half():
+    labels = np.array([1, 1, 0, 0, -1])
+    assert roc_auc(np.array([0.9, 0.8, 0.1, 0.2, 0.5]), labels) == 1.0
+    assert roc_auc(np.array([0.1, 0.2, 0.9, 0.8, 0.5]), labels) == 0.0
+    # positives 0.5, 0.3 vs negatives 0.5, 0.1: (0.5 > 0.1) + (0.3 > 0.1) + tie 0.5 = 2.5 of 4 pairs
+    assert roc_auc(np.array([0.5, 0.3, 0.5, 0.1, 0.0]), labels) == 0.625
+    assert np.isnan(roc_auc(np.array([0.5, 0.3]), np.array([1, 1])))
+
+
+# ----------------------------------------------------------------------------- train / eval on TUD-Campus
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from mifkit.cli import main
+
+    out = tmp_path_factory.mktemp("refine")
+    args = ["refine", "train", "--data", str(TUD_CAMPUS), "--out", str(out), "--steps", "12", "--max-boxes", "40",
+            "--batch-size", "16"]
+    torch.set_num_threads(1)
+    assert main(args) == 0
+    first = (out / "refine_head.pt").read_bytes()
+    assert main(args[:5] + [str(out / "again")] + args[6:]) == 0
+    return out, first
+
+
+def test_training_is_seeded_and_the_checkpoint_carries_its_config(trained):
+    out, first = trained
+    from mifkit.refine.checkpoint import load_head
+
+    a, ckpt = load_head(out / "refine_head.pt")
+    b, _ = load_head(out / "again" / "refine_head.pt")
+    assert all(torch.equal(a.state_dict()[k], b.state_dict()[k]) for k in a.state_dict())
+    assert ckpt["train_args"]["steps"] == 12 and ckpt["data"]["train_sequences"] == ["TUD-Campus"]
+    assert RefineHeadConfig.from_dict(ckpt["model_config"]) == RefineHeadConfig()
+    report = json.loads((out / "train.json").read_text())
+    assert report["folds"][0]["checkpoint"] == "refine_head.pt"
+    assert not list(out.glob("*.part*"))
+
+
+def test_eval_marks_sequences_the_head_was_trained_on(trained, cli, tmp_path):
+    out, _ = trained
+    code, stdout, err = cli("refine", "eval", "--checkpoint", out / "refine_head.pt", "--data", TUD_CAMPUS,
+                            "--max-boxes", "30", "--json", tmp_path / "eval.json")
+    assert code == 0, err
+    assert "TUD-Campus" in stdout and "no (trained on)" in stdout and "held-out rows only" in err
+    row = json.loads((tmp_path / "eval.json").read_text())["sequences"]["TUD-Campus"]
+    assert row["held_out"] is False and 0 < row["iou_before"] < 1 and 0 <= row["auc"] <= 1
+
+
+def test_shipped_head_improves_held_out_boxes():
+    """The shipped checkpoint's training record (mifkit/weights/refine_head.json): on the held-out folds the
+    regression raised the mean IoU with gt, and the person score separates people from the rest."""
+    from mifkit.refine.checkpoint import load_head
+
+    model, ckpt = load_head()
+    assert sum(p.numel() for p in model.parameters()) < 1_000_000
+    report = json.loads((ROOT / "mifkit" / "weights" / "refine_head.json").read_text())
+    held = [r for fold in report["folds"] for r in fold["held_out_eval"].values()]
+    assert len(held) == 10  # TUD x2, ADL-Rundle-6, the seven MOT16 clips: each in one held-out fold
+    before, after = np.mean([r["iou_before"] for r in held]), np.mean([r["iou_after"] for r in held])
+    assert after > before + 0.01 and all(r["auc"] > 0.8 for r in held)
+    assert ckpt["data"]["train_sequences"] == report["folds"][-1]["train_sequences"]
+
+
+# ----------------------------------------------------------------------------- the tracker's use of refine
+
+
+@dataclass(frozen=True)
+class ScriptedParams(RefinePolicyParams):
+    score: float = param(0.9, "person score given to every track")
+    shift: float = param(2.0, "x shift of every refined box")
+
+
+class ScriptedRefine(RefineStage[ScriptedParams]):
+    """Test stage: every track's box shifted right by `shift`, scored `score`."""
+
+    name = "scripted_test"
+    Params = ScriptedParams
+    needs_images = False
+    calls: list[np.ndarray] = []
+
+    def refine(self, frame, track_boxes):
+        ScriptedRefine.calls.append(track_boxes.copy())
+        return track_boxes + [self.params.shift, 0, self.params.shift, 0], np.full(len(track_boxes), self.params.score)
+
+
+class _Plugin:
+    @hookimpl
+    def register_stages(self):
+        return [ScriptedRefine]
+
+
+BOX = np.array([[100.0, 100.0, 140.0, 200.0]])
+
+
+def track(overrides, frames):
+    registry = build_registry([_Plugin()])
+    tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), overrides=overrides,
+                      registry=registry)
+    ScriptedRefine.calls = []
+    out = [tracker.update(boxes, np.full(len(boxes), 0.9)) for boxes in frames]
+    return tracker, out
+
+
+def test_refined_box_carries_a_missed_track_and_is_its_new_position():
+    frames = [BOX] * 3 + [np.zeros((0, 4))] * 3
+    _, plain = track([], frames)
+    assert [len(t) for t in plain] == [0, 0, 1, 0, 0, 0]
+    tracker, out = track(["refine.use=scripted_test"], frames)
+    assert [len(t) for t in out] == [0, 0, 1, 1, 1, 1]
+    assert (out[4].det_index == -1).all()
+    assert len(ScriptedRefine.calls) == 3  # confirmed in frame 3, regressed from frame 4 on
+    # the Kalman state took the regressed boxes (2 px right per frame) as measurements: it moves
+    # right, by less than the 4 px of the measurements alone (the filter weighs them)
+    assert 1.0 < out[5].boxes[0, 0] - out[3].boxes[0, 0] < 4.0
+    _, only_assoc = track(["refine.use=scripted_test", "refine.params.update_unmatched=false"], frames)
+    assert [len(t) for t in only_assoc] == [0, 0, 1, 0, 0, 0]
+
+
+def test_low_person_score_ends_an_unmatched_track_but_not_a_matched_one():
+    frames = [BOX] * 4 + [np.zeros((0, 4))]
+    tracker, out = track(["refine.use=scripted_test", "refine.params.score=0.1"], frames)
+    assert len(out[3]) == 1  # scored 0.1 but matched: kept
+    assert len(tracker._store) == 0  # frame 5: unmatched and scored below 0.5: ended
+    keep, _ = track(["refine.use=scripted_test", "refine.params.score=0.1", "refine.params.min_person_score=0.05"],
+                    frames)
+    assert len(keep._store) == 1
+
+
+def test_a_detection_on_a_refined_track_starts_no_new_track():
+    dup = BOX + [8.0, 0, 8.0, 0]  # overlaps the refined box (+2) by IoU 0.74; the track takes BOX + 2
+    frames = [BOX] * 3 + [np.vstack([BOX + [2.0, 0, 2.0, 0], dup])]
+    plain, _ = track([], frames)
+    assert len(plain._store) == 2
+    refined, _ = track(["refine.use=scripted_test"], frames)
+    assert len(refined._store) == 1
+    loose, _ = track(["refine.use=scripted_test", "refine.params.birth_iou=0.8"], frames)
+    assert len(loose._store) == 2
+
+
+def test_refine_none_is_the_default_and_listed_last():
+    from mifkit.config import resolve_pipeline
+
+    p = resolve_pipeline(ROOT / "pipelines" / "mift.yaml", build_registry(), [])
+    assert p.stages["refine"].name == "none"
+    assert list(p.to_dict())[-1] == "refine"
+
+
+# ----------------------------------------------------------------------------- onnx slot
+
+
+class ProposalModel(torch.nn.Module):
+    """A stand-in two-stage detector: boxes + (1, 0, 1, 0), score = mean brightness of the image."""
+
+    def __init__(self, bad: bool = False) -> None:
+        super().__init__()
+        self.bad = bad
+
+    def forward(self, image, boxes):
+        out = boxes + torch.tensor([1.0, 0.0, 1.0, 0.0])
+        score = image.mean() * torch.ones_like(boxes[:, 0])
+        return (out[:, :3] if self.bad else out), score
+
+
+def export(path, bad=False):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(ProposalModel(bad), (torch.zeros(1, 3, 60, 80), torch.zeros(3, 4)), str(path), dynamo=False,
+                          input_names=["image", "boxes"], output_names=["refined", "scores"], opset_version=17,
+                          dynamic_axes={"image": {2: "h", 3: "w"}, "boxes": {0: "n"}, "refined": {0: "n"},
+                                        "scores": {0: "n"}})
+    return path
+
+
+def frame_with(image):
+    seq = SequenceInfo("clip", 25.0, 10, image.shape[1], image.shape[0])
+    return Frame(1, seq, lambda i: image), seq
+
+
+def test_onnx_refine_runs_the_model_on_track_boxes(tmp_path):
+    model = export(tmp_path / "ok.onnx")
+    image = np.full((120, 160, 3), 51, dtype=np.uint8)
+    frame, seq = frame_with(image)
+    boxes = np.array([[10.0, 10.0, 30.0, 50.0], [50.0, 20.0, 70.0, 80.0]])
+    out, scores = OnnxRefine(OnnxRefineParams(model=str(model)), seq).refine(frame, boxes)
+    np.testing.assert_allclose(out, boxes + [1, 0, 1, 0], atol=1e-5)
+    np.testing.assert_allclose(scores, 0.2, atol=1e-4)  # float32 mean
+    half, _ = OnnxRefine(OnnxRefineParams(model=str(model), input_size=[60, 80]), seq).refine(frame, boxes)
+    np.testing.assert_allclose(half, boxes + [2, 0, 2, 0], atol=1e-4)  # +1 px at half size is +2 px here
+
+
+# ----------------------------------------------------------------------------- bad inputs: exit 2, one line
+
+
+def one_line_error(cli, *args):
+    code, _, err = cli(*args)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_bad_inputs_exit_2_on_one_line(cli, tmp_path):
+    from helpers import MINI_SEQ
+
+    err = one_line_error(cli, "refine", "eval", "--checkpoint", ROOT / "mifkit" / "weights" / "mifnet_market.pt",
+                         "--data", TUD_CAMPUS)
+    assert "mifkit-refine-head" in err and "'mifkit-mifnet'" in err
+    err = one_line_error(cli, "run", ROOT / "pipelines" / "mift_refine.yaml", "--data", MINI_SEQ, "--out", tmp_path / "o")
+    assert "needs images" in err
+    bad = export(tmp_path / "bad.onnx", bad=True)
+    err = one_line_error(cli, "run", ROOT / "pipelines" / "kalman.yaml", "--set", "refine.use=onnx", "--set",
+                         f"refine.params.model={bad}", "--data", TUD_CAMPUS, "--out", tmp_path / "o2")
+    assert "bad.onnx" in err and ", 3) and (" in err
+    err = one_line_error(cli, "run", ROOT / "pipelines" / "kalman.yaml", "--set", "refine.use=head", "--set",
+                         f"refine.params.weights={ROOT / 'mifkit' / 'weights' / 'mifnet_market.pt'}",
+                         "--data", TUD_CAMPUS, "--out", tmp_path / "o3")
+    assert "mifnet" in err
