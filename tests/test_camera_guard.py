@@ -102,3 +102,13 @@ def test_run_reports_the_guard_counts(cli, tmp_path):
     assert f"camera.ecc_calls: {FRAMES}" in out
     code, _, err = cli(*args, "--set", "camera.params.fallback=sideways", "--out", tmp_path / "b")
     assert code == 2 and "camera.params.fallback" in err and len(err.strip().splitlines()) == 1
+
+
+def test_sub_threshold_motion_is_taken_as_a_still_camera():
+    guard = WarpGuard(still_below=1.0)
+    jitter = similarity(1.0, 0.005, 0.3, -0.2)  # corners move < 0.5 px at 640x480
+    np.testing.assert_array_equal(guard(jitter, W, H, None, None), np.eye(2, 3))
+    pan = similarity(1.0, 0.0, 2.0, 0.0)
+    np.testing.assert_array_equal(guard(pan, W, H, None, None), pan)
+    assert guard.still == 1 and guard.fallbacks == 0
+    np.testing.assert_array_equal(WarpGuard()(jitter, W, H, None, None), jitter)  # 0: kept as estimated

@@ -281,6 +281,12 @@ def warp_plausibility(A: np.ndarray, width: int, height: int) -> tuple[float, fl
     return abs(scale - 1.0), aniso, rot, shift / width
 
 
+def corner_motion(A: np.ndarray, width: int, height: int) -> float:
+    """The largest displacement (px) of the four image corners under the warp."""
+    corners = np.array([[0.0, 0.0], [width - 1.0, 0.0], [0.0, height - 1.0], [width - 1.0, height - 1.0]])
+    return float(np.linalg.norm(corners @ A[:, :2].T + A[:, 2] - corners, axis=1).max())
+
+
 class WarpGuard:
     """Decides whether a converged ECC warp can be trusted, and what a frame gets when it cannot.
 
@@ -294,11 +300,16 @@ class WarpGuard:
     On a rejected or failed frame, `fallback` "identity" assumes a still camera for that frame; "previous"
     repeats the last trusted warp (a camera panning smoothly), for at most `max_repeat` frames in a row,
     then the identity.
+
+    A trusted warp that moves no image corner by `still_below` pixels or more is returned as the identity
+    (counted in `still`): that is below what ECC can tell from noise (0.1-0.4 px from the reference on
+    static cameras), and a motion model reading the camera's speed from the warp (MI's Ic) should see a
+    still camera there, not jitter. 0 keeps every warp as estimated.
     """
 
     def __init__(self, max_scale_change: float = 0.05, max_anisotropy: float = 0.05, max_rotation: float = 3.0,
-                 max_translation: float = 0.1, max_iou_drop: float = 0.1, min_boxes: int = 3,
-                 fallback: str = "identity", max_repeat: int = 5) -> None:
+                 max_translation: float = 0.1, max_iou_drop: float = 0.25, min_boxes: int = 3,
+                 fallback: str = "identity", max_repeat: int = 5, still_below: float = 0.0) -> None:
         if fallback not in ("identity", "previous"):
             raise ValueError(f"fallback must be 'identity' or 'previous', got {fallback!r}")
         self.max_scale_change = float(max_scale_change)
@@ -309,6 +320,8 @@ class WarpGuard:
         self.min_boxes = int(min_boxes)
         self.fallback = fallback
         self.max_repeat = int(max_repeat)
+        self.still_below = float(still_below)
+        self.still = 0
         self.failed = 0  # frames ECC itself failed on (counted by the estimator as failures too)
         self.implausible = 0
         self.disagreements = 0
@@ -347,6 +360,9 @@ class WarpGuard:
             A = None
         if A is not None:
             self._last, self._repeats = A, 0
+            if self.still_below > 0 and corner_motion(A, width, height) < self.still_below:
+                self.still += 1
+                return identity_warp()
             return A
         self.fallbacks += 1
         if self.fallback == "previous" and self._last is not None and self._repeats < self.max_repeat:
@@ -390,9 +406,11 @@ class EccParams:
                                 ge=0.0)
     max_translation: float = param(0.1, "a warp shifting the image by more than this fraction of its width per "
                                         "frame is not trusted", ge=0.0)
-    max_iou_drop: float = param(0.1, "a warp that lowers the median best IoU of the previous frame's detections "
+    max_iou_drop: float = param(0.25, "a warp that lowers the median best IoU of the previous frame's detections "
                                      "with this frame's by more than this (against no warp) is not trusted; "
                                      "1 disables the check", ge=0.0, le=1.0)
+    still_below: float = param(1.0, "a trusted warp moving no image corner by this many pixels is taken as "
+                                     "the identity (below ECC's noise; 0: every warp as estimated)", ge=0.0)
     fallback: Literal["identity", "previous"] = param(
         "identity", "warp of a frame whose estimate is not trusted: the identity (still camera) or the last "
                     "trusted warp (for at most 5 frames in a row)")
@@ -421,7 +439,8 @@ class EccCamera(CameraStage[EccParams]):
                                                    max_anisotropy=params.max_anisotropy,
                                                    max_rotation=params.max_rotation,
                                                    max_translation=params.max_translation,
-                                                   max_iou_drop=params.max_iou_drop, fallback=params.fallback))
+                                                   max_iou_drop=params.max_iou_drop, fallback=params.fallback,
+                                                   still_below=params.still_below))
 
     def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
         return self.ecc.estimate(frame.image(), detections.boxes)
@@ -430,7 +449,7 @@ class EccCamera(CameraStage[EccParams]):
         guard = self.ecc.guard
         return {"ecc_calls": self.ecc.calls, "ecc_nonconvergences": self.ecc.failures,
                 "ecc_implausible": guard.implausible, "ecc_disagreements": guard.disagreements,
-                "ecc_fallbacks": guard.fallbacks}
+                "ecc_fallbacks": guard.fallbacks, "ecc_still": guard.still}
 
 
 @hookimpl
