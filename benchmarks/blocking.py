@@ -50,8 +50,13 @@ sys.path.insert(0, str(REPO / "plugins"))
 from mifkit.assignment import solve_sparse  # noqa: E402
 from mifkit.geometry import pair_iou  # noqa: E402
 from mifkit.stages import Detections, Frame, SequenceInfo  # noqa: E402
-from mifkit_plugins.blocking import (IntegralBlocking, IntegralParams, IoUBlocking, NoBlocking,  # noqa: E402
-                                     RegionParams)
+from mifkit_plugins.blocking import (  # noqa: E402
+    IntegralBlocking,
+    IntegralParams,
+    IoUBlocking,
+    NoBlocking,
+    RegionParams,
+)
 
 W, H = 1920, 1080
 SIZES = (10, 30, 100, 300, 1000, 3000)

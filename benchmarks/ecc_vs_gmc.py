@@ -36,8 +36,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mifkit_plugins.camera import EccCameraMotion, WarpGuard, auto_downscale, identity_warp  # noqa: E402
 from mifkit.camera.files import camera_motion_filename, read_camera_motion  # noqa: E402
+from mifkit_plugins.camera import EccCameraMotion, WarpGuard, auto_downscale, identity_warp  # noqa: E402
 
 MOVING = ["MOT17-05-FRCNN", "MOT17-10-FRCNN", "MOT17-11-FRCNN", "MOT17-13-FRCNN",
           "MOT16-05-30", "MOT16-10-30", "MOT16-11-30", "MOT16-13-30"]
@@ -140,7 +140,8 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
                   f"ref t=({R[0, 2]:7.2f},{R[1, 2]:7.2f}) rot {rotation_deg(R):6.3f}")
     d = auto_downscale(size[0]) if args.downscale is None else args.downscale
     return {"seq": seq, "size": size, "downscale": d, "ref": "GMC" if ref is not None else "identity",
-            "rows": rows, "raw_rows": raw_rows, "replaced": np.array(replaced, dtype=bool), "ms": ms, "cpu_ms": cpu_ms, "decode_ms": decode_ms, "failures": ecc.failures, "pairs": ecc.calls - 1}
+            "rows": rows, "raw_rows": raw_rows, "replaced": np.array(replaced, dtype=bool), "ms": ms,
+            "cpu_ms": cpu_ms, "decode_ms": decode_ms, "failures": ecc.failures, "pairs": ecc.calls - 1}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -182,7 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         a = {k: np.array([m[k] for m in r["rows"]]) for k in ("dt", "dt_c", "drot", "epe")}
         w, h = r["size"]
         print(f"{r['seq']:16s} {w:4d}x{h:<4d} {r['downscale']:<2g} {r['ref']:>8s} {r['pairs']:5d} {r['failures']:4d} | "
-              f"{np.median(a['dt']):5.2f} /{a['dt'].max():5.2f} | {np.median(a['dt_c']):5.2f} /{a['dt_c'].max():5.2f} | "
+              f"{np.median(a['dt']):5.2f} /{a['dt'].max():5.2f} | "
+              f"{np.median(a['dt_c']):5.2f} /{a['dt_c'].max():5.2f} | "
               f"{np.median(a['drot']):7.3f} /{a['drot'].max():7.3f}   | "
               f"{np.median(a['epe']):5.2f} /{a['epe'].max():5.2f} | "
               f"{np.median(r['ms']):7.1f} /{np.mean(r['ms']):6.1f}       | {np.median(r['cpu_ms']):6.1f} | "

@@ -99,6 +99,10 @@ def _yaml_error(err: Exception, path: str | Path, text: str, prefix: str = "inva
                        line=mark.line + 1 if mark is not None else None)
 
 
+def _mark_line(mark: Any) -> int | None:
+    return None if mark is None else mark.line + 1
+
+
 def check_yaml_limits(text: str, source: str | Path) -> None:
     """Refuse YAML text beyond MAX_YAML_BYTES, MAX_YAML_DEPTH or MAX_YAML_NODES (aliases expanded).
 
@@ -116,7 +120,7 @@ def check_yaml_limits(text: str, source: str | Path) -> None:
                 total += 1
                 if len(stack) > MAX_YAML_DEPTH:
                     raise MifkitError(f"YAML nested deeper than {MAX_YAML_DEPTH} levels (MAX_YAML_DEPTH)",
-                                      file=source, line=event.start_mark.line + 1)
+                                      file=source, line=_mark_line(event.start_mark))
                 continue
             if isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
                 size, anchor = stack.pop()
@@ -124,7 +128,7 @@ def check_yaml_limits(text: str, source: str | Path) -> None:
                 size, anchor = 1, event.anchor
                 total += 1
             elif isinstance(event, yaml.AliasEvent):
-                size, anchor = sizes.get(event.anchor, 1), None
+                size, anchor = sizes.get(event.anchor or "", 1), None
                 total += size
             else:
                 continue
@@ -135,7 +139,7 @@ def check_yaml_limits(text: str, source: str | Path) -> None:
             if total > MAX_YAML_NODES:
                 raise MifkitError(f"YAML expands to more than {MAX_YAML_NODES} nodes (MAX_YAML_NODES; "
                                   f"aliases count as what they repeat)", file=source,
-                                  line=event.start_mark.line + 1)
+                                  line=_mark_line(event.start_mark))
     except yaml.YAMLError as err:
         raise _yaml_error(err, source, text) from None
 
@@ -383,7 +387,7 @@ def check_stage_params(cls: type, params: Any, prefix: str, locate: Locate | Non
     """The stage's own `check(params)` (what its fields' types and bounds cannot say), with the error
     located at the YAML key of the parameter it names."""
     try:
-        cls.check(params)
+        cls.check(params)  # type: ignore[attr-defined]  # every registered stage class is a Stage
     except MifkitError as err:
         key = f"{prefix}.{err.key}" if err.key else prefix
         file, line = locate(key) if locate else (None, None)
@@ -391,8 +395,8 @@ def check_stage_params(cls: type, params: Any, prefix: str, locate: Locate | Non
 
 
 def _check_compatibility(p: Pipeline, registry: Registry, fail) -> None:
-    reid = registry.get("reid", p.stages["reid"].name).cls
-    appearance = registry.get("appearance", p.stages["appearance"].name).cls
+    reid = registry.get("reid", p.stages["reid"].name).cls  # type: ignore[union-attr]  # validated above
+    appearance = registry.get("appearance", p.stages["appearance"].name).cls  # type: ignore[union-attr]
     if appearance.active and not reid.active:
         raise fail("appearance.use", f"appearance stage {p.stages['appearance'].name!r} needs a reid stage "
                                      f"(reid.use is 'none')")

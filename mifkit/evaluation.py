@@ -165,6 +165,7 @@ def evaluate_raw(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None
             data.mkdir(parents=True)
             for seq in group:
                 src = _result_file(results_dir, seq)
+                assert src is not None  # checked above: missing files were refused
                 (data / f"{seq.name}.txt").write_text(_normalised_results(src, seq), encoding="utf-8")
         raw: dict[str, dict] = {}
         for benchmark, group in sorted(per_benchmark.items()):

@@ -74,8 +74,9 @@ def clear_events(results_dir: Path, gt_dir: Path, *, sequences: list[str] | None
             root = Path(tmp) / seq.name
             data_dir = root / "trackers" / ev.TRACKER_NAME / "data"
             data_dir.mkdir(parents=True)
-            (data_dir / f"{seq.name}.txt").write_text(ev._normalised_results(files[seq.name], seq),
-                                                      encoding="utf-8")
+            result = files[seq.name]
+            assert result is not None  # missing files were refused above
+            (data_dir / f"{seq.name}.txt").write_text(ev._normalised_results(result, seq), encoding="utf-8")
             config = ev._dataset_config(root, [seq], seq.folder.parent)
             with ev._quiet():
                 try:
@@ -114,7 +115,7 @@ def _match(name: str, raw: dict, data: dict) -> SequenceEvents:
     prev_step_tracker = np.full(n_gt, np.nan)  # track matched in the previous frame (matching bonus)
     last_frame = np.zeros(n_gt, dtype=np.int64)
     last_box = np.zeros((n_gt, 4))
-    id_of = {}  # TrackEval's tracker id -> the file's id
+    id_of: dict[int, int] = {}  # TrackEval's tracker id -> the file's id
     fps, misses, switches = [], [], []
     tp = 0
     for t in range(int(data["num_timesteps"])):

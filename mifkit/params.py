@@ -22,7 +22,7 @@ def param(default: Any, doc: str, *, choices: tuple | None = None, ge: float | N
     """A declared parameter: its default, a one-line doc, and optional bounds or choices."""
     meta = {"doc": doc, "choices": choices, "ge": ge, "le": le, "gt": gt, "lt": lt}
     if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda d=default: _copy(d), metadata=meta)
+        return dataclasses.field(default_factory=lambda: _copy(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 

@@ -278,7 +278,7 @@ def rendered_frames(results, frames: str | Path, *, trail: int = 30, gt=None, ev
     if not scale > 0:
         raise MifkitError(f"expected a positive scale, got {scale!r}", key="--scale")
     own_tmp = _tmp is None
-    tmp = Path(tempfile.mkdtemp(prefix="mifkit-render-")) if own_tmp else _tmp
+    tmp = Path(tempfile.mkdtemp(prefix="mifkit-render-")) if _tmp is None else _tmp
     source = _open_frames(frames)
     try:
         info = source.info
@@ -378,11 +378,12 @@ class _Sink:
 class _VideoSink(_Sink):
     def __init__(self, out: Path, fps: float) -> None:
         super().__init__(out, fps)
-        self.writer = None
+        self.writer: cv2.VideoWriter | None = None
 
     def write(self, image: np.ndarray) -> None:
         if self.writer is None:
-            fourcc = cv2.VideoWriter_fourcc(*("mp4v" if self.out.suffix.lower() in (".mp4", ".m4v", ".mov")
+            fourcc = cv2.VideoWriter_fourcc(  # type: ignore[attr-defined]  # not in the stubs
+                *("mp4v" if self.out.suffix.lower() in (".mp4", ".m4v", ".mov")
                                               else "MJPG"))
             self.writer = cv2.VideoWriter(str(self.tmp), fourcc, self.fps, (image.shape[1], image.shape[0]))
             if not self.writer.isOpened():
@@ -477,7 +478,7 @@ def render_results(results, frames: str | Path, out: str | Path, *, trail: int =
     compare: a second result drawn beside the first on the same frames (`names` titles both).
     hold: frames an identity switch stays marked.  scale: resize the drawn frames (e.g. 0.5)."""
     out = Path(out)
-    opened = []
+    opened: list = []
     with tempfile.TemporaryDirectory(prefix="mifkit-render-") as tmp:
         frames_iter = rendered_frames(results, frames, trail=trail, gt=gt, events=events, every=every,
                                       frames_range=frames_range, compare=compare, names=names, hold=hold,

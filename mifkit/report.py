@@ -296,11 +296,12 @@ def _timing_table(runs: list[RunData]) -> str:
         return '<p class="note">No run has a timing record (mifkit-run.json, written by mifkit run).</p>'
     head = "<th>stage (ms/frame)</th>" + "".join(f"<th>{html.escape(r.name)}</th>" for r in recorded)
     rows = []
+    records = [r.record for r in recorded if r.record]
     for kind in STAGE_KINDS:
-        cells = "".join(f"<td>{float(r.record['stage_ms_per_frame'].get(kind, 0.0)):.3f}</td>" for r in recorded)
+        cells = "".join(f"<td>{float(rec['stage_ms_per_frame'].get(kind, 0.0)):.3f}</td>" for rec in records)
         rows.append(f"<tr><td>{kind}</td>{cells}</tr>")
-    fps = "".join(f"<td>{r.record['frames'] / r.record['loop_seconds']:.0f}</td>" if r.record.get("loop_seconds")
-                  else "<td>-</td>" for r in recorded)
+    fps = "".join(f"<td>{rec['frames'] / rec['loop_seconds']:.0f}</td>" if rec.get("loop_seconds")
+                  else "<td>-</td>" for rec in records)
     rows.append(f'<tr class="combined"><td>loop frames/s</td>{fps}</tr>')
     missing = [r.name for r in runs if r not in recorded]
     note = (f'<p class="note">No timing record for: {html.escape(", ".join(missing))}.</p>' if missing else "")
@@ -308,7 +309,7 @@ def _timing_table(runs: list[RunData]) -> str:
 
 
 def _ablation_section(ablation: dict) -> str:
-    from mifkit.ablate import COLUMNS, _cells, RowResult
+    from mifkit.ablate import COLUMNS, RowResult, _cells
 
     rows = [RowResult(r["label"], r.get("figures") or {}, r.get("note", "")) for r in ablation["rows"]]
     head = "".join(f"<th>{html.escape(c)}</th>" for c in COLUMNS)

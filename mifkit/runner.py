@@ -16,9 +16,16 @@ import numpy as np
 
 from mifkit.config import DetectionParams, Pipeline
 from mifkit.errors import MifkitError
+from mifkit.io.mot import (
+    DetectionTable,
+    ImageLoader,
+    find_sequences,
+    preflight_sequences,
+    read_detections,
+    read_seqinfo,
+    write_results,
+)
 from mifkit.io.paths import safe_output_path
-from mifkit.io.mot import (DetectionTable, ImageLoader, find_sequences, preflight_sequences, read_detections,
-                           read_seqinfo, write_results)
 from mifkit.plugins import Registry
 from mifkit.scores import make_score_scale, scale_for_detector
 from mifkit.stages import SequenceInfo, Stage
@@ -91,7 +98,7 @@ class CameraMotionSource:
                 self.identity = True
             elif not seq.has_images:
                 if self.stale:
-                    where = f"{self.path} was computed with other camera settings ({files.source_path(self.path)})"
+                    where = f"{self.path} was computed with other camera settings ({files.source_path(self.path)})"  # type: ignore[arg-type]
                 elif directory:
                     where = f"no {files.camera_motion_filename(seq.name)} in {directory}"
                 else:
@@ -117,7 +124,7 @@ class CameraMotionSource:
                 # one: a crash in between never leaves a record that vouches for the wrong warps.
                 files.write_camera_source(target, {})
                 files.write_camera_motion(target, np.stack(self.computed))
-                files.write_camera_source(target, self.source)
+                files.write_camera_source(target, self.source)  # type: ignore[arg-type]
             except OSError:
                 pass  # a read-only cache folder is fine: the run's result does not depend on it
 
@@ -208,7 +215,7 @@ def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, optio
             allow = os.environ.get("MIFKIT_PLUGINS")
             tasks = [(s, pipeline.source, list(overrides or []), options, allow) for s in seq_dirs]
             pool = executor if remote else LocalExecutor(jobs)
-            for seq_dir, result in zip(seq_dirs, pool.map(_worker, tasks)):
+            for result in pool.map(_worker, tasks):
                 write_results(safe_output_path(out_dir, result.name, ".txt"), result.rows)
                 results.append(result)
                 if bar is not None:

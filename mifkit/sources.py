@@ -44,7 +44,7 @@ class FrameSource:
     def __init__(self, info: SequenceInfo, total: int | None, first: np.ndarray) -> None:
         self.info = info
         self.total = total
-        self._first = first  # decoded while opening, to learn the size and to fail early
+        self._first: np.ndarray | None = first  # decoded while opening, to learn the size and to fail early
         self._queue: queue.Queue = queue.Queue(maxsize=PREFETCH)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None

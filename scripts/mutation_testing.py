@@ -37,9 +37,11 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     "association": (["plugins/mifkit_plugins/association.py", "plugins/mifkit_plugins/association_appearance.py"],
                     ["tests/test_association_mif.py", "tests/test_appearance_association.py",
                      "tests/test_boundaries.py"]),
-    "lifecycle": (["plugins/mifkit_plugins/lifecycle.py"], ["tests/test_lifecycle_motion.py", "tests/test_boundaries.py"]),
+    "lifecycle": (["plugins/mifkit_plugins/lifecycle.py"],
+                  ["tests/test_lifecycle_motion.py", "tests/test_boundaries.py"]),
     "assignment": (["mifkit/assignment.py"], ["tests/test_assignment.py"]),
-    "io": (["mifkit/io/*", "mifkit/geometry.py"], ["tests/test_io.py", "tests/test_atomic.py", "tests/test_boundaries.py"]),
+    "io": (["mifkit/io/*", "mifkit/geometry.py"],
+           ["tests/test_io.py", "tests/test_atomic.py", "tests/test_boundaries.py"]),
 }
 STATUSES = ("killed", "survived", "no tests", "timeout", "suspicious", "skipped", "segfault")
 

@@ -26,7 +26,7 @@ def test_wrapped_model_detects_a_moving_block(monkeypatch):
         image = background.copy()
         x = 20 + 8 * i
         image[60:160, x:x + 40] = rng.integers(150, 256, size=(100, 40, 3))  # a textured 40 x 100 walker
-        out = det.detect(Frame(i, SEQ, lambda _: image))
+        out = det.detect(Frame(i, SEQ, lambda _, image=image: image))
     assert len(out) == 1
     np.testing.assert_allclose(out.boxes[0], [x, 60, x + 40, 160], atol=3)
     assert 0.2 <= out.scores[0] <= 1.0 and out.boxes.dtype == np.float64

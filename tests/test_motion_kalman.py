@@ -45,8 +45,8 @@ def test_matches_filterpy_over_random_predicts_and_updates(alpha):
         ref.P = cov[i].copy()
         ref.alpha = math.sqrt(alpha)  # filterpy squares it: P = alpha**2 F P F^T + Q
         refs.append(ref)
-    for step in range(60):
-        for i, ref in enumerate(refs):  # Q from the state before the prediction, like BatchKalman
+    for _step in range(60):
+        for ref in refs:  # Q from the state before the prediction, like BatchKalman
             ref.Q = kf.process_noise(ref.x[None, :])[0]
         mean, cov = kf.predict(mean, cov)
         for ref in refs:

@@ -42,9 +42,17 @@ def test_needs_appearance_one_clear_candidate_is_skipped_two_close_ones_are_not(
     assert stage.needs_appearance(_problem([A, B], [NEAR_A, B], [1, 1])).tolist() == [False, False]
     # two tracks on nearly the same box and one detection: both are plausible at close costs
     assert stage.needs_appearance(_problem([A, NEAR_A], [A], [1, 1])).tolist() == [True]
-    # a lost track's cost can drop by the appearance term: w d_m is its floor, so it competes
-    lost = stage.needs_appearance(_problem([A, [110.0, 110.0, 160.0, 260.0]], [NEAR_A], [1, 20]))
-    assert lost.tolist() == [True]
+    # one track and two detections on it: both are embedded
+    assert stage.needs_appearance(_problem([A], [A, NEAR_A], [1])).tolist() == [True, True]
+    # a detection whose only candidate is a lost track: appearance decides a re-identification
+    assert stage.needs_appearance(_problem([A], [NEAR_A], [20])).tolist() == [True]
+    # no candidate at all (a birth, if any) is embedded when the track is made, not here
+    prob = _problem([A], [B], [1])
+    assert stage.needs_appearance(prob).tolist() == [True]  # high-score, not settled by a tracked track
+    low = AssociationInput(prob.frame, prob.tracks, prob.track_boxes, Detections(prob.detections.boxes,
+                           np.array([0.1])), prob.candidates, None, 4, None)
+    assert MiftAssociation(MiftParams(embed_margin=0.3, high_score=0.5), None).needs_appearance(low).tolist() \
+        == [False]  # a low-score detection only meets IoU (round 2)
     assert MiftAssociation(MiftParams(), None).needs_appearance(_problem([A], [A], [1])) is None
 
 

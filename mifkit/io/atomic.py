@@ -60,7 +60,7 @@ def remove_stale_parts(path: str | os.PathLike) -> list[Path]:
     Only regular files in the target's own folder that match this writer's pattern are touched."""
     path = Path(path)
     pattern = re.compile(re.escape(f".{path.name}.") + _RANDOM_PART + re.escape(".part"))
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(os.scandir(path.parent))
     except OSError:

@@ -66,7 +66,7 @@ def safe_output_path(out_dir: str | os.PathLike, name: str, suffix: str = "") ->
     resolved = os.path.normpath(os.path.join(real_dir, stem + suffix))
     if os.path.dirname(resolved) != real_dir or os.path.basename(resolved) != stem + suffix:
         raise MifkitError(f"refusing to write {stem + suffix!r}: it resolves outside the output folder",
-                          file=out_dir)
+                          file=os.fspath(out_dir))
     # An existing symlink at the target is replaced by the atomic rename, never written through.
     return Path(out_dir) / (stem + suffix)
 

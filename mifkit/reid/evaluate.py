@@ -40,6 +40,7 @@ def _model_for(kind: str, checkpoint: str | None, seed: int):
         from mifkit.reid.osnet import INPUT_SIZE, load_osnet
         return load_osnet(), INPUT_SIZE, False, None, "OSNet x0.25 MSMT17 (pretrained)"
     from mifkit.reid.checkpoint import load_mifnet, read_checkpoint
+    ckpt: dict | None
     if kind == "mifnet":
         model, ckpt = load_mifnet(checkpoint)
         return model, tuple(model.config.input_size), True, ckpt, "paper model (trained)"
@@ -139,6 +140,7 @@ def evaluate(args) -> dict:
                "num_images": r["num_images"], "num_ids": r["num_ids"]}
         if has_vis and len(mot_known):
             _, v = batched_embed(model, mot_known.images, size, True, batch_size=args.batch_size, device=device)
+            assert v is not None  # a model with a visibility branch returns visibilities
             row["vis_mae"] = float(np.mean(np.abs(v - mot_known.vis_array())))
             row["vis_corr"] = float(np.corrcoef(v, mot_known.vis_array())[0, 1]) if len(v) > 2 else float("nan")
         else:
@@ -173,9 +175,9 @@ def format_table(result: dict) -> str:
                       f"{100 * r['rank5']:.1f}", f"{100 * r['mAP']:.1f}",
                       "-" if r["vis_mae"] is None else f"{r['vis_mae']:.3f}",
                       "-" if r.get("vis_mae_synthetic") is None else f"{r['vis_mae_synthetic']:.3f}"])
-    widths = [max(len(h), *(len(l[i]) for l in lines)) for i, h in enumerate(head)]
+    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(head)]
     fmt = lambda cells: "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"  # noqa: E731
-    out = [fmt(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [fmt(l) for l in lines]
+    out = [fmt(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [fmt(line) for line in lines]
     r0 = result["rows"][0] if result["rows"] else {}
     out.append(f"Market-1501: {r0.get('num_ids', 0)} held-out identities (split seed {result['split_seed']}), "
                f"{r0.get('num_images', 0)} images, {r0.get('num_queries', 0)} queries; "

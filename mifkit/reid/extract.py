@@ -31,7 +31,7 @@ from mifkit.reid.data import to_model_input
 def _clip_boxes(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Integer crop windows (x1, y1, x2, y2) clipped to the image, and a validity mask."""
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    finite = np.isfinite(b).all(axis=1)
+    finite = np.asarray(np.isfinite(b).all(axis=1))
     b = np.where(finite[:, None], b, 0.0)
     x1 = np.floor(np.clip(b[:, 0], 0, width)).astype(np.int64)
     y1 = np.floor(np.clip(b[:, 1], 0, height)).astype(np.int64)
@@ -58,6 +58,8 @@ class ReidExtractor:
         self.device = torch.device(device)
         self.batch_size = int(batch_size)
         self.pad_last = bool(pad_last)
+        self.model: torch.nn.Module
+        self.input_size: tuple[int, ...]
         if model == "osnet":
             from mifkit.reid.osnet import INPUT_SIZE, load_osnet
             self.model = load_osnet(weights)
@@ -114,7 +116,7 @@ class ReidExtractor:
                 chunk = np.concatenate([chunk, np.zeros((bs - m,) + chunk.shape[1:], dtype=chunk.dtype)])
             f, v = self._forward(chunk)
             feats[start:start + m] = f[:m].cpu().numpy()
-            if vis is not None:
+            if vis is not None and v is not None:
                 vis[start:start + m] = v[:m].float().cpu().numpy()
         return feats, vis
 

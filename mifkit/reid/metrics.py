@@ -50,7 +50,7 @@ def rank_map_from_distance(dist: np.ndarray, q_pids, g_pids, q_cams, g_cams, *,
         precision = np.arange(1, len(hits) + 1) / (hits + 1)
         aps.append(precision.mean())
     n = len(aps)
-    out = {"num_queries": n}
+    out: dict[str, float] = {"num_queries": n}
     for r in ranks:
         out[f"rank{r}"] = float(cmc_hits[r - 1] / n) if n else float("nan")
     out["mAP"] = float(np.mean(aps)) if n else float("nan")
@@ -75,7 +75,7 @@ def all_vs_all(features: np.ndarray, pids, cams, *, chunk: int = 1024, ranks=(1,
                 hits[j - 1] += r[f"rank{j}"] * k
             ap_sum += r["mAP"] * k
             nq += k
-    out = {"num_queries": nq, "num_images": n, "num_ids": int(len(np.unique(pids)))}
+    out: dict[str, float] = {"num_queries": nq, "num_images": n, "num_ids": int(len(np.unique(pids)))}
     for j in ranks:
         out[f"rank{j}"] = float(hits[j - 1] / nq) if nq else float("nan")
     out["mAP"] = float(ap_sum / nq) if nq else float("nan")

@@ -118,7 +118,7 @@ class MIFNet(nn.Module):
         init_weights(self)
         # zero-init the last BN of each residual branch: every block starts as (projected) identity
         for blk in (self.block1, self.block2, self.block3):
-            nn.init.zeros_(blk.fuse[1].weight)
+            nn.init.zeros_(blk.fuse[1].weight)  # type: ignore[arg-type]  # a BatchNorm weight
 
     def forward(self, x: torch.Tensor):
         x = self.stem(x)

@@ -121,7 +121,7 @@ class MifAssociation(AssociationStage[MifParams]):
                 free_t[rows2] = False
 
         # round 3: reconnection of lost tracks by the Mahalanobis distance
-        if reconnect:
+        if reconnect and md is not None:
             free_d = np.ones(c.n_dets, dtype=bool)
             free_d[np.concatenate(out_cols)] = False
             gap = problem.tracks.time_since_update

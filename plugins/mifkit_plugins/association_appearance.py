@@ -51,10 +51,9 @@ class MiftParams:
     low_min_iou: float = param(0.5, "round 2 (low-score detections, tracks of the previous frame): least IoU",
                                ge=0.0, le=1.0)
     embed_margin: float | None = param(
-        None, "ReID only for ambiguous detections: those whose two cheapest candidate tracks (or whose "
-              "track's two cheapest detections) are within this of each other in the least combined cost "
-              "w d_m; the others (one candidate, or a clear best) are matched by motion alone. null: embed "
-              "every detection", ge=0.0)
+        None, "ReID only where it decides: a high-score detection whose candidates among the tracks of the "
+              "previous frame are one, or a best ahead of the second (and of its track's second) by more than "
+              "this d_m, is matched by motion alone and not embedded. null: embed every detection", ge=0.0)
 
 
 class MiftAssociation(AssociationStage[MiftParams]):
@@ -99,17 +98,17 @@ class MiftAssociation(AssociationStage[MiftParams]):
         if p.embed_margin is None:
             return None
         c = problem.candidates
-        need = np.zeros(c.n_dets, dtype=bool)
-        if len(c) == 0:
-            return need
-        _, d_m, _, _, _, allowed = self._motion_terms(problem)
-        # the least combined cost a pair can have whatever its appearance (d_a >= 0): w d_m
-        low = self.weights(problem) * d_m
-        sel = (allowed & (low <= p.max_cost)).nonzero()[0]
-        t, d, cost = c.track_idx[sel], c.det_idx[sel], low[sel]
-        need[d[close_rivals(d, cost, p.embed_margin)]] = True  # two tracks close for one detection
-        need[d[close_rivals(t, cost, p.embed_margin)]] = True  # two detections close for one track
-        return need
+        _, d_m, tracked, high_det, _, allowed = self._motion_terms(problem)
+        # pairs with the tracks matched in the previous frame: motion alone (w = 1) decides them,
+        # appearance only gates; a detection settled there (one such track, or a clear best both
+        # ways) is not embedded. The rest (lost-track and new candidates, contested ones) are.
+        sel = (allowed & tracked & (d_m <= p.max_cost)).nonzero()[0]
+        t, d, cost = c.track_idx[sel], c.det_idx[sel], d_m[sel]
+        settled = np.zeros(c.n_dets, dtype=bool)
+        settled[d] = True
+        settled[d[close_rivals(d, cost, p.embed_margin)]] = False  # two tracks close for one detection
+        settled[d[close_rivals(t, cost, p.embed_margin)]] = False  # two detections close for one track
+        return high_det & ~settled  # low-score detections meet only IoU (round 2)
 
     def associate(self, problem: AssociationInput) -> Matches:
         p = self.params

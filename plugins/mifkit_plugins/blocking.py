@@ -204,7 +204,7 @@ class IntegralBlocking(BlockingStage[IntegralParams]):
         gn = np.arange(n_rows)[:, None]
         in_col = (cx1 <= gm) & (gm <= cx2)  # (M, D)
         in_row = (cy1 <= gn) & (gn <= cy2)  # (N, D)
-        integral = np.zeros((n_rows + 1, m_cols + 1, n_d), dtype=_count_dtype(m_cols * n_rows))
+        integral: np.ndarray = np.zeros((n_rows + 1, m_cols + 1, n_d), dtype=_count_dtype(m_cols * n_rows))
         np.logical_and(in_row[:, None, :], in_col[None, :, :], out=integral[1:, 1:], casting="unsafe")
         if n_d <= _LOOP_MIN_DETS:
             np.cumsum(integral, axis=0, out=integral)

@@ -19,7 +19,7 @@ from mifkit.geometry import nms
 from mifkit.io.detections import check_frames, read_detection_file
 from mifkit.params import param
 from mifkit.plugins import hookimpl
-from mifkit.stages import DetectorStage, Detections, Frame, SequenceInfo
+from mifkit.stages import Detections, DetectorStage, Frame, SequenceInfo
 
 ORT_INSTALL = "pip install onnxruntime"
 
@@ -72,7 +72,8 @@ class OnnxParams:
     person_class: int = param(0, "index of the person class among the model's classes (0 for COCO)", ge=0)
     score_threshold: float = param(0.1, "drop boxes whose person score (yolox: objectness x class) is below "
                                          "this, before NMS", ge=0.0)
-    nms_iou: float = param(0.65, "non-maximum suppression of person boxes overlapping a better one above this IoU", gt=0.0, le=1.0)
+    nms_iou: float = param(0.65, "non-maximum suppression of person boxes overlapping a better one above this IoU",
+                           gt=0.0, le=1.0)
     channels: Literal["auto", "rgb", "bgr"] = param("auto", "channel order the model expects; auto = rgb for "
                                                             "yolov8 (ultralytics), bgr for yolox")
     pixel_range: Literal["auto", "0-1", "0-255"] = param("auto", "input pixel range; auto = 0-1 for yolov8, "
@@ -204,7 +205,7 @@ class OnnxDetector(DetectorStage[OnnxParams]):
                 raise MifkitError(f"input_size [{size[0]}, {size[1]}] does not fit the model's input "
                                   f"{_shape_text(in_shape)}", file=self.model, key="detector.params.input_size")
         elif static is not None:
-            size = static
+            size = (int(static[0]), int(static[1]))  # type: ignore[arg-type]  # no None: checked above
         else:
             raise MifkitError(f"the model's input {_shape_text(in_shape)} has a dynamic size: set "
                               "detector.params.input_size to [height, width] (e.g. [640, 640])", file=self.model)

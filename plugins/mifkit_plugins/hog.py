@@ -21,7 +21,7 @@ from scipy.sparse.csgraph import connected_components
 
 from mifkit.errors import MifkitError
 from mifkit.params import param
-from mifkit.stages import DetectorStage, Detections, Frame, SequenceInfo
+from mifkit.stages import Detections, DetectorStage, Frame, SequenceInfo
 
 WIN_W, WIN_H = 64, 128
 CELL = 8  # cell size and block stride
@@ -149,7 +149,7 @@ def group_boxes(boxes: np.ndarray, scores: np.ndarray, min_members: int,
               & (means[:, None, 2] <= outer[None, :, 2]) & (means[:, None, 3] <= outer[None, :, 3]))
     stronger = (counts[None, :] > np.maximum(3, counts[:, None])) | (counts[:, None] < 3)
     np.fill_diagonal(inside, False)
-    drop = (inside & stronger).any(axis=1)
+    drop = np.asarray((inside & stronger).any(axis=1))
     order = np.lexsort((means[:, 0], -best))[~drop[np.lexsort((means[:, 0], -best))]]
     return means[order], best[order]
 
@@ -178,7 +178,8 @@ class HogDetector(DetectorStage[HogParams]):
     def __init__(self, params: HogParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
         if params.win_stride % CELL:
-            raise MifkitError(f"expected a multiple of {CELL}, got {params.win_stride}", key="detector.params.win_stride")
+            raise MifkitError(f"expected a multiple of {CELL}, got {params.win_stride}",
+                              key="detector.params.win_stride")
         if params.downscale != 1.0 and params.upscale != 1.0:
             raise MifkitError("set downscale or upscale, not both", key="detector.params.upscale")
         self.windows = 0

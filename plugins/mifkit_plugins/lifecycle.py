@@ -11,7 +11,6 @@ from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import Detections, Frame, LifecycleStage, TrackView
 
-
 # Lost tracks are kept and compared every frame for max_age frames, so the per-frame cost grows
 # with it; 1000 frames (33 s at 30 frames/s) is far beyond any reconnection gap that helps.
 MAX_AGE = 1000

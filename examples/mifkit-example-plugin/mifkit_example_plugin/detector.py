@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from mifkit.params import param
-from mifkit.stages import DetectorStage, Detections, Frame, SequenceInfo
+from mifkit.stages import Detections, DetectorStage, Frame, SequenceInfo
 
 Model = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 

@@ -8,7 +8,6 @@ mifkit imports this module (named by `[project.entry-points.mifkit] example = ..
 from __future__ import annotations
 
 from mifkit.plugins import hookimpl
-
 from mifkit_example_plugin.association import GreedyAssociation
 from mifkit_example_plugin.blocking import RadiusBlocking
 from mifkit_example_plugin.detector import MotionBlobDetector

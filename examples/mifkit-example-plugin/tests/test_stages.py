@@ -7,17 +7,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mifkit_example_plugin.stages as stages
 import numpy as np
 import pytest
+from mifkit_example_plugin.association import greedy_match
+from mifkit_example_plugin.blocking import RadiusBlocking, RadiusParams
 
 from mifkit.config import resolve_pipeline
 from mifkit.params import describe
 from mifkit.plugins import build_registry
 from mifkit.stages import Detections, SequenceInfo
-
-import mifkit_example_plugin.stages as stages
-from mifkit_example_plugin.association import greedy_match
-from mifkit_example_plugin.blocking import RadiusBlocking, RadiusParams
 
 HERE = Path(__file__).resolve().parents[1]
 SEQ = SequenceInfo("test-seq", 30.0, 10, 1920, 1080)

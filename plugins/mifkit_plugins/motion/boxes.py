@@ -18,7 +18,6 @@ from mifkit.geometry import warp_boxes
 from mifkit.params import NoParams, param
 from mifkit.stages import Frame, MotionStage, TrackColumns
 
-
 BoxP = TypeVar("BoxP")
 
 
@@ -84,6 +83,7 @@ class EgoMotion(_BoxMotion[EgoParams]):
             if d > 1:
                 gray = cv2.resize(gray, (gray.shape[1] // d, gray.shape[0] // d), interpolation=cv2.INTER_AREA)
             self._gray, self._gray_index = gray, frame.index
+        assert self._gray is not None
         return self._gray
 
     def fundamental(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray | None:

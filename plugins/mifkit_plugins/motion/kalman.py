@@ -22,8 +22,16 @@ import numpy as np
 from mifkit.params import param
 from mifkit.stages import Candidates, Detections, Frame, MotionStage, SequenceInfo, TrackColumns
 
-from .kalman_core import (NDIM, BatchKalman, CompactCovariance, CovarianceBackend, FullCovariance, boxes_to_z,
-                          expand_compact, state_to_boxes)
+from .kalman_core import (
+    NDIM,
+    BatchKalman,
+    CompactCovariance,
+    CovarianceBackend,
+    FullCovariance,
+    boxes_to_z,
+    expand_compact,
+    state_to_boxes,
+)
 from .warp import intension
 
 
