@@ -41,8 +41,11 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
                   ["tests/test_lifecycle_motion.py", "tests/test_boundaries.py"]),
     "assignment": (["mifkit/assignment.py"], ["tests/test_assignment.py"]),
     "io": (["mifkit/io/*", "mifkit/geometry.py"],
-           ["tests/test_io.py", "tests/test_atomic.py", "tests/test_boundaries.py"]),
+           ["tests/test_io.py", "tests/test_atomic.py", "tests/test_boundaries.py", "tests/test_detection_formats.py",
+            "tests/test_hostile_inputs.py"]),
 }
+# Tests written against a module's surviving mutants (tests/test_mutation_kills_<module>.py) judge it too.
+KILLS = "tests/test_mutation_kills_{}.py"
 STATUSES = ("killed", "survived", "no tests", "timeout", "suspicious", "skipped", "segfault")
 
 
@@ -92,6 +95,7 @@ def parse_results(text: str) -> dict[str, str]:
 
 def run_module(name: str, work: Path, out: Path, max_children: int) -> dict[str, str]:
     files, tests = MODULES[name]
+    tests = [*tests, KILLS.format(name)]  # configure() drops the files that do not exist
     copy = work / name
     copy_tree(copy)
     configure(copy, files, tests)
