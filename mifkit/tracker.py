@@ -15,6 +15,7 @@ exactly what `mifkit run` writes. `mifkit run`, `mifkit track`, ablations and tu
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
@@ -26,18 +27,38 @@ from mifkit.config import DetectionParams, Pipeline
 from mifkit.geometry import iou_matrix, nms
 from mifkit.plugins import Registry
 from mifkit.scores import ScoreScale, make_score_scale
-from mifkit.stages import (KINDS, AssociationInput, Candidates, Detections, Embeddings, Frame, Matches, RefinePolicy,
-                           RefineStage, SequenceInfo, Stage)
+from mifkit.stages import (
+    KINDS,
+    AppearanceStage,
+    AssociationInput,
+    AssociationStage,
+    BlockingStage,
+    CameraStage,
+    Candidates,
+    Detections,
+    Embeddings,
+    Frame,
+    LifecycleStage,
+    Matches,
+    MotionStage,
+    RefinePolicy,
+    RefineStage,
+    ReIDStage,
+    SequenceInfo,
+    Stage,
+)
 from mifkit.tracks import TrackStore
 
 TIMED = ("camera", "motion", "refine", "blocking", "reid", "appearance", "association", "lifecycle")
 ImageInput = Union[np.ndarray, Callable[[], np.ndarray], None]
 _EMPTY_IDX = np.zeros(0, dtype=np.intp)
+_SIDES = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # x1 y1 x2 y2 -> width, height
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Tracks:
-    """The confirmed tracks of one frame. Arrays are the caller's: the tracker never changes them."""
+    """The confirmed tracks of one frame, final. The arrays are read-only views of the tracker's own
+    rows (copy them to modify): the tracker never changes them afterwards."""
 
     frame: int
     ids: np.ndarray  # (N,) int64
@@ -79,7 +100,7 @@ def build_stages(pipeline: Pipeline, registry: Registry, seq: SequenceInfo) -> d
 
 def stage_params_record(params) -> dict:
     """A stage's parameters as a plain dict (e.g. for the camera-motion cache's source record)."""
-    return asdict(params) if is_dataclass(params) else {}
+    return asdict(params) if is_dataclass(params) and not isinstance(params, type) else {}
 
 
 class DetectionFilter:
@@ -93,16 +114,16 @@ class DetectionFilter:
         """(kept detections with normalised scores, their raw scores, their input rows or None for all)."""
         p = self.params
         norm = self.scale.normalize(scores)
-        keep = None
-        if p.min_score is not None:
-            keep = norm >= p.min_score
-        if p.min_height > 0:
-            tall = (boxes[:, 3] - boxes[:, 1]) >= p.min_height
-            keep = tall if keep is None else keep & tall
         rows = None  # None: every input row, in order (the common case costs nothing)
-        if keep is not None and not keep.all():
-            rows = keep.nonzero()[0]
-            boxes, norm, scores = boxes[rows], norm[rows], scores[rows]
+        if p.min_score is not None or p.min_height > 0:
+            keep = True if p.min_score is None else norm >= p.min_score
+            if p.min_height > 0:
+                keep = keep & ((boxes[:, 3] - boxes[:, 1]) >= p.min_height)
+            rows = keep.nonzero()[0]  # type: ignore[union-attr]
+            if len(rows) == len(scores):
+                rows = None
+            else:
+                boxes, norm, scores = boxes[rows], norm[rows], scores[rows]
         if p.nms_iou is not None and len(scores):
             kept = nms(boxes, norm, p.nms_iou)
             rows = kept if rows is None else rows[kept]
@@ -119,12 +140,17 @@ def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"boxes_xyxy: expected shape (N, 4) of x1, y1, x2, y2, got {b.shape}")
     if s.shape != (b.shape[0],):
         raise ValueError(f"scores: expected shape ({b.shape[0]},) to match boxes_xyxy, got {s.shape}")
-    size = b[:, 2:] - b[:, :2]  # finite and >= 0 only when every coordinate is finite and ordered
-    if not (np.isfinite(size).all() and (size >= 0).all() and np.isfinite(s).all()):
-        if not np.isfinite(b).all():
-            raise ValueError("boxes_xyxy: NaN or infinite coordinate")
-        if not np.isfinite(s).all():
-            raise ValueError("scores: NaN or infinite score")
+    if not len(s):
+        return b, s
+    # The common case in a few cheap calls: a finite sum of squares means every value is finite
+    # (and below 1e154), no negative width or height means ordered corners. The detailed checks
+    # run only to word the error.
+    flat = b.ravel()
+    if not (math.isfinite(flat @ flat) and math.isfinite(s @ s) and not np.count_nonzero(b @ _SIDES < 0)):
+        if not math.isfinite(flat @ flat):
+            raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
+        if not math.isfinite(s @ s):
+            raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
         raise ValueError("boxes_xyxy: x2 < x1 or y2 < y1 (expected x1, y1, x2, y2, not x, y, w, h)")
     return b, s
 
@@ -170,8 +196,13 @@ class Tracker:
         """Forget every track and start a new stream: fresh stages, ids from 1 again."""
         self.stages = build_stages(self.pipeline, self.registry, self.sequence)
         s = self.stages
-        self._camera, self._motion, self._blocking, self._reid = s["camera"], s["motion"], s["blocking"], s["reid"]
-        self._appearance, self._association, self._lifecycle = s["appearance"], s["association"], s["lifecycle"]
+        self._camera = cast(CameraStage, s["camera"])
+        self._motion = cast(MotionStage, s["motion"])
+        self._blocking = cast(BlockingStage, s["blocking"])
+        self._reid = cast(ReIDStage, s["reid"])
+        self._appearance = cast(AppearanceStage, s["appearance"])
+        self._association = cast(AssociationStage, s["association"])
+        self._lifecycle = cast(LifecycleStage, s["lifecycle"])
         self.uses_camera_motion = bool(getattr(self._motion, "uses_camera_motion", False))
         self._dof = getattr(self._motion, "distance_dof", 4)
         self._use_reid = self._reid.active
@@ -206,7 +237,7 @@ class Tracker:
         boxes, raw = _as_boxes(boxes_xyxy, scores)
         if camera_warp is not None:
             camera_warp = np.asarray(camera_warp, dtype=np.float64)
-            if camera_warp.shape != (2, 3) or not np.isfinite(camera_warp).all():
+            if camera_warp.shape != (2, 3) or not math.isfinite(camera_warp.sum()):
                 raise ValueError(f"camera_warp: expected a finite (2, 3) matrix, got shape {camera_warp.shape}")
         clock = time.perf_counter
         start = clock()
@@ -215,7 +246,7 @@ class Tracker:
         f = self._frame
         dets, raw, input_rows = self._filter(boxes, raw)
         self._detections_seen += len(dets)
-        frame = Frame(f, self.sequence, _loader(image))
+        frame = Frame(f, self.sequence, _loader(image, self.sequence))
         store = self._store
         mstate, astate = store.columns["motion"], store.columns["appearance"]
         motion, lifecycle, appearance = self._motion, self._lifecycle, self._appearance
@@ -291,7 +322,7 @@ class Tracker:
                     store.core["time_since_update"][carried] = 0
         t8 = clock()
         timers["motion"] += t8 - t7
-        if use_reid and len(m_rows):
+        if emb is not None and len(m_rows):
             appearance.update(astate, m_rows, emb, m_dets, dets, frame)
         t9 = clock()
         timers["appearance"] += t9 - t8
@@ -409,7 +440,7 @@ class Tracker:
 
             # Estimated warps are kept at camera-motion-file precision, so a run that caches them
             # and a rerun that reads the cache give the same bytes.
-            warp = quantize_warp(self._camera.estimate(frame, dets))  # type: ignore[attr-defined]
+            warp = quantize_warp(self._camera.estimate(frame, dets))
         else:
             self._identity_warps += 1  # no camera information at all: a static camera is assumed
             warp = np.eye(2, 3)
@@ -449,7 +480,7 @@ class Tracker:
         view = store.view()
         lifecycle = self._lifecycle
         rep_rows = lifecycle.report(view, frame).nonzero()[0]
-        tracks = _no_tracks(f)
+        tracks = None
         if len(rep_rows):
             det_of = np.full(len(store), -1, dtype=np.intp)
             det_of[m_rows] = m_dets
@@ -459,38 +490,64 @@ class Tracker:
             else:
                 boxes = self._motion.boxes(store.columns["motion"])[rep_rows]
             rep_det = det_of[rep_rows]
-            scores = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
+            ids = view.ids[rep_rows]
             block = np.empty((len(rep_rows), 7))
             block[:, 0] = f
-            block[:, 1] = view.ids[rep_rows]
+            block[:, 1] = ids
             block[:, 2:6] = boxes
-            block[:, 6] = scores
+            if not np.count_nonzero(rep_det < 0):  # the usual case: every reported track was matched
+                block[:, 6] = raw[rep_det]
+            else:
+                block[:, 6] = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
             self._rows.append(block)
             confirmed = lifecycle.confirmed(view, frame)[rep_rows]
-            if confirmed.any():
+            n_confirmed = np.count_nonzero(confirmed)
+            if n_confirmed == len(confirmed):
+                tracks = _tracks_of(f, block, ids, rep_det, input_rows)
+            elif n_confirmed:
                 sel = confirmed.nonzero()[0]
-                origin = rep_det[sel]
-                if input_rows is not None:
-                    origin = np.where(origin >= 0, input_rows[origin], -1)
-                tracks = Tracks(f, block[sel, 1].astype(np.int64), block[sel, 2:6].copy(), block[sel, 6].copy(),
-                                origin.astype(np.intp))
+                tracks = _tracks_of(f, block[sel], ids[sel], rep_det[sel], input_rows)
         keep = lifecycle.keep(view, frame)
         if len(ended):
             keep = keep.copy()
             keep[ended] = False
         store.keep(keep)
-        return tracks
+        return tracks if tracks is not None else _no_tracks(f)
+
+
+def _tracks_of(frame: int, block: np.ndarray, ids: np.ndarray, rep_det: np.ndarray,
+               input_rows: np.ndarray | None) -> Tracks:
+    """The caller's view of this frame's rows: read-only, so neither side can change the other's."""
+    origin = rep_det if input_rows is None else np.where(rep_det >= 0, input_rows[rep_det], -1)
+    boxes, scores = block[:, 2:6], block[:, 6]
+    boxes.flags.writeable = False  # views of the rows `finish` returns; ids and origin are fresh arrays
+    scores.flags.writeable = False
+    return Tracks(frame, ids, boxes, scores, origin)
+
+
+_NONE = (np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.intp))
+for _array in _NONE:
+    _array.flags.writeable = False
 
 
 def _no_tracks(frame: int) -> Tracks:
-    return Tracks(frame, np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.intp))
+    return Tracks(frame, *_NONE)
 
 
-def _loader(image: ImageInput) -> Callable[[int], np.ndarray] | None:
+def _loader(image: ImageInput, seq: SequenceInfo) -> Callable[[int], np.ndarray] | None:
+    """The frame's image for `Frame`, checked against the stream's frame size when it is decoded."""
     if image is None:
         return None
+
+    def checked(array) -> np.ndarray:
+        if not isinstance(array, np.ndarray) or array.ndim != 3 or array.shape[2] != 3 or array.dtype != np.uint8:
+            raise ValueError("image: expected an (H, W, 3) uint8 BGR array or a callable returning one")
+        if array.shape[:2] != (seq.height, seq.width):
+            raise ValueError(f"image: {array.shape[1]}x{array.shape[0]} pixels, but frame_size is "
+                             f"{seq.width}x{seq.height}")
+        return array
+
     if callable(image):
-        return lambda _index: image()  # type: ignore[misc, operator]
-    if not isinstance(image, np.ndarray) or image.ndim != 3 or image.dtype != np.uint8:
-        raise ValueError("image: expected an (H, W, 3) uint8 BGR array or a callable returning one")
-    return lambda _index: image  # type: ignore[return-value]
+        return lambda _index: checked(image())
+    array = checked(image)
+    return lambda _index: array
