@@ -108,8 +108,10 @@ def run_module(name: str, work: Path, out: Path, max_children: int) -> dict[str,
     listing = subprocess.run(mutmut + ["results", "--all", "true"], cwd=copy, env=env, capture_output=True,
                              text=True, check=False).stdout
     results = parse_results(listing)
-    survivors = [m for m, s in sorted(results.items()) if s != "killed"]
-    lines = []
+    # Diffs of the mutants that ran and lived; the untested ones only by name (one `mutmut show` each
+    # costs a second, and a module without unit tests has hundreds).
+    survivors = [m for m, s in sorted(results.items()) if s not in ("killed", "no tests")]
+    lines = [f"# {m}: no tests" for m, s in sorted(results.items()) if s == "no tests"]
     for mutant in survivors:
         diff = subprocess.run(mutmut + ["show", mutant], cwd=copy, env=env, capture_output=True, text=True,
                               check=False).stdout

@@ -1,0 +1,132 @@
+"""mifkit.geometry and mifkit.io cases the other tests left open: IoU on boxes whose x and y
+coordinates differ (the hand case in test_boundaries has square, diagonal boxes, so swapping x2 for
+y2 went unseen), overlaps under one pixel, degenerate boxes, NMS chains, and the atomic writer's
+error messages and stale-part rule. Each one was a surviving mutant of `scripts/mutation_testing.py`."""
+
+from __future__ import annotations
+
+import errno
+import os
+
+import numpy as np
+import pytest
+
+from mifkit.geometry import iou_matrix, nms, pair_iou
+from mifkit.io import atomic
+from mifkit.io.atomic import OutputError, atomic_write_text, remove_stale_parts
+
+# No box is square and no box has x1 == y1 or x2 == y2: every coordinate index matters.
+A = np.array([[1.0, 3.0, 7.0, 11.0],  # 6 x 8 = 48
+              [20.0, 2.0, 24.0, 4.5]])  # 4 x 2.5 = 10
+B = np.array([[4.0, 5.0, 10.0, 9.0],  # 6 x 4 = 24; with A0: 3 x 4 = 12
+              [7.5, 3.0, 12.0, 11.0],  # right of A0 (gap 0.5), overlaps it in y
+              [2.0, 11.5, 6.0, 13.0],  # below A0 (gap 0.5), overlaps it in x
+              [23.5, 4.0, 30.0, 9.0]])  # with A1: 0.5 x 0.5 = 0.25
+EXPECTED = np.array([
+    [12 / (48 + 24 - 12), 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0, 0.25 / (10 + 6.5 * 5 - 0.25)],
+])
+
+
+def test_iou_of_rectangles_with_distinct_coordinates():
+    np.testing.assert_allclose(iou_matrix(A, B), EXPECTED, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(iou_matrix(B, A), EXPECTED.T, rtol=1e-12, atol=0)
+    ia, ib = (g.ravel() for g in np.meshgrid(np.arange(len(A)), np.arange(len(B)), indexing="ij"))
+    np.testing.assert_allclose(pair_iou(A[ia], B[ib]), EXPECTED.ravel(), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(pair_iou(B[ib], A[ia]), EXPECTED.ravel(), rtol=1e-12, atol=0)
+
+
+def test_iou_of_tiny_and_degenerate_boxes():
+    tiny = np.array([[0.0, 0.0, 0.5, 0.4]])  # area 0.2 < 1
+    half = np.array([[0.25, 0.0, 0.75, 0.4]])  # overlap 0.25 x 0.4 = 0.1 of union 0.3
+    assert iou_matrix(tiny, half)[0, 0] == pytest.approx(1 / 3, rel=1e-12)
+    assert pair_iou(tiny, half)[0] == pytest.approx(1 / 3, rel=1e-12)
+    # Zero-area boxes have no union: IoU 0, not NaN, for both forms and in a mixed batch.
+    point = np.array([[3.0, 3.0, 3.0, 3.0]])
+    with np.errstate(all="raise"):
+        assert iou_matrix(point, point).tolist() == [[0.0]]
+        assert pair_iou(point, point).tolist() == [0.0]
+        mixed = pair_iou(np.r_[point, tiny], np.r_[point, half])
+    np.testing.assert_allclose(mixed, [0.0, 1 / 3], rtol=1e-12)
+
+
+def test_nms_of_one_box_and_of_none():
+    kept = nms(np.zeros((0, 4)), np.zeros(0), 0.5)
+    assert kept.dtype == np.intp and kept.shape == (0,)
+    assert nms(np.array([[0.0, 0.0, 2.0, 5.0]]), np.array([0.3]), 0.5).tolist() == [0]
+
+
+def test_nms_suppression_is_kept_through_the_chain():
+    boxes = np.array([[0, 0, 10, 20],  # 0: the best
+                      [30, 0, 40, 20],  # 1: apart from all: kept
+                      [1, 0, 11, 20],  # 2: overlaps 0 (IoU 9/11): removed
+                      [2, 0, 12, 20],  # 3: overlaps 0 (8/12) and 2; removed by 0
+                      [60, 0, 70, 20],  # 4: apart: kept after a removed box
+                      [61, 0, 71, 20]], dtype=float)  # 5: overlaps 4: removed
+    scores = np.array([0.9, 0.8, 0.7, 0.6, 0.5, 0.4])
+    assert nms(boxes, scores, 0.5).tolist() == [0, 1, 4]
+
+
+def _error(err, path):
+    with pytest.raises(OutputError) as info:
+        raise atomic._output_error(err, path)
+    return info.value
+
+
+def test_output_error_reasons(tmp_path):
+    path = tmp_path / "SEQ.txt"
+    e = _error(OSError(errno.ENOSPC, "No space left on device"), path)
+    assert str(e) == f"{path}: cannot write output file: no space left on device"
+    assert e.errno == errno.ENOSPC and e.file == str(path)
+    assert str(_error(OSError(errno.EROFS, "x"), path)).endswith(": read-only file system")
+    assert str(_error(OSError(errno.EISDIR, "x"), path)).endswith(": a folder is in the way")
+    assert str(_error(OSError(errno.EACCES, "Permission denied"), path)).endswith(": Permission denied")
+    assert str(_error(OSError("plain"), path)).endswith(": plain")  # no strerror: the message
+    # ENOTDIR / EEXIST mean a file in the way only where the folder is missing.
+    blocked = tmp_path / "afile" / "SEQ.txt"
+    (tmp_path / "afile").write_text("")
+    for code in (errno.ENOTDIR, errno.EEXIST):
+        assert str(_error(OSError(code, "Not a directory"), blocked)).endswith(": a file is in the way of its folder")
+        assert str(_error(OSError(code, "File exists"), path)).endswith(": File exists")
+    assert str(_error(OSError(errno.EACCES, "denied"), blocked)).endswith(": denied")
+
+
+def test_writing_onto_a_folder_or_under_a_file_says_which(tmp_path):
+    (tmp_path / "SEQ.txt").mkdir()
+    with pytest.raises(OutputError, match=r"SEQ.txt: cannot write output file: a folder is in the way$"):
+        atomic_write_text(tmp_path / "SEQ.txt", "x")
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(OutputError, match=r"cannot write output file: a file is in the way of its folder$"):
+        atomic_write_text(tmp_path / "afile" / "SEQ.txt", "x")
+
+
+def test_stale_parts_removed_are_returned_and_links_are_left(tmp_path):
+    target = tmp_path / "SEQ.txt"
+    stale = tmp_path / ".SEQ.txt.abcd1234.part"
+    stale.write_text("half")
+    elsewhere = tmp_path / "keep.txt"
+    elsewhere.write_text("keep")
+    link = tmp_path / ".SEQ.txt.zzzz9999.part"
+    link.symlink_to(elsewhere)
+    upper = tmp_path / ".SEQ.txt.abcd1234.PART"
+    upper.write_text("not ours")
+    assert remove_stale_parts(target) == [stale]
+    assert not stale.exists() and link.is_symlink() and elsewhere.read_text() == "keep" and upper.exists()
+    assert remove_stale_parts(tmp_path / "missing" / "SEQ.txt") == []  # no folder: nothing to do
+
+
+def test_umask_without_proc(monkeypatch):
+    real_open = open
+
+    def no_proc(path, *args, **kwargs):
+        if str(path).startswith("/proc/"):
+            raise FileNotFoundError(errno.ENOENT, "no /proc", path)
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr("builtins.open", no_proc)
+    old = os.umask(0o037)
+    try:
+        assert atomic.current_umask() == 0o037
+        assert os.umask(0o037) == 0o037  # left as it was
+    finally:
+        os.umask(old)
