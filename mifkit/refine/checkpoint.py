@@ -45,7 +45,7 @@ def save_checkpoint(path: str | Path, model: RefineHead, *, train_args: dict | N
 
 
 def packaged_head_path():
-    return resources.files("mifkit").joinpath("weights", PACKAGED_HEAD)
+    return resources.files("mifkit").joinpath("weights").joinpath(PACKAGED_HEAD)
 
 
 def read_checkpoint(path: str | Path | None = None) -> dict:

@@ -39,7 +39,8 @@ class RefineHeadConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RefineHeadConfig":
-        return cls(input_size=tuple(int(v) for v in d["input_size"]), context=float(d["context"]),
+        h, w = (int(v) for v in d["input_size"])
+        return cls(input_size=(h, w), context=float(d["context"]),
                    channels=tuple(int(v) for v in d["channels"]), hidden=int(d["hidden"]))
 
 
@@ -56,8 +57,9 @@ class RefineHead(nn.Module):
     one), then a fully connected layer that keeps the spatial layout (where
     the person sits in the crop is the whole point), then 4 deltas + 1 logit."""
 
-    def __init__(self, config: RefineHeadConfig = RefineHeadConfig()) -> None:
+    def __init__(self, config: RefineHeadConfig | None = None) -> None:
         super().__init__()
+        config = config or RefineHeadConfig()
         self.config = config
         layers, cin = [], 3
         for i, c in enumerate(config.channels):

@@ -73,7 +73,7 @@ def load_pairs(seq_dirs: list[Path], head: RefineHeadConfig, jitter: JitterConfi
 
 
 def train_head(pairs: Pairs, *, steps: int, batch_size: int, lr: float, seed: int, device: str = "cpu",
-               config: RefineHeadConfig = RefineHeadConfig(), log=None) -> tuple[RefineHead, list[dict]]:
+               config: RefineHeadConfig | None = None, log=None) -> tuple[RefineHead, list[dict]]:
     """Adam with cosine decay; loss = smooth-L1 on the scaled deltas of regressed pairs + BCE on the
     person score of labelled pairs (positives weighted up to balance the negatives). Half of each
     batch is flipped left-right (dx flips sign)."""
@@ -160,7 +160,7 @@ def run(args) -> int:
         print(f"  {n}: {len(p)} pairs ({int((p.label == POSITIVE).sum())} person, "
               f"{int((p.label == NEGATIVE).sum())} not)", flush=True)
     report: dict = {"train_args": train_args, "folds": []}
-    jobs = [(k, fold) for k, fold in enumerate(folds)]
+    jobs: list[tuple[int | None, list[str]]] = [(k, fold) for k, fold in enumerate(folds)]
     if args.final or not folds:
         jobs.append((None, []))
     for k, held in jobs:
