@@ -150,7 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pipeline", default=str(REPO / "pipelines" / "mi.yaml"))
     ap.add_argument("--baseline", default=str(REPO / "pipelines" / "kalman.yaml"))
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="cpu: time loops by this thread's CPU time, which a loaded machine disturbs less")
     args = ap.parse_args(argv)
+    if args.clock == "cpu":  # every loop timer (Tracker, the v0 loop, PlainSort) reads time.perf_counter
+        time.perf_counter = time.thread_time
 
     from mifkit.config import resolve_pipeline
     from mifkit.io.mot import find_sequences
