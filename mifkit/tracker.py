@@ -232,6 +232,8 @@ class Tracker:
         scores, any scale); `image` the BGR frame (or a zero-argument callable returning it,
         decoded only if a stage needs it); `camera_warp` the 2x3 previous -> current warp, else
         the camera stage estimates it from `image`. Returns the confirmed tracks of this frame."""
+        clock = time.perf_counter
+        start = clock()  # the whole call is timed, input checks included
         if self._finished:
             raise RuntimeError("finish() was called: call reset() to track a new stream")
         boxes, raw = _as_boxes(boxes_xyxy, scores)
@@ -239,8 +241,6 @@ class Tracker:
             camera_warp = np.asarray(camera_warp, dtype=np.float64)
             if camera_warp.shape != (2, 3) or not math.isfinite(camera_warp.sum()):
                 raise ValueError(f"camera_warp: expected a finite (2, 3) matrix, got shape {camera_warp.shape}")
-        clock = time.perf_counter
-        start = clock()
         timers = self.timings.stage_seconds
         self._frame += 1
         f = self._frame
