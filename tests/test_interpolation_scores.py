@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from helpers import MINI_SEQ
+from helpers import DATA, MINI_SEQ
 from mifkit.io.mot import read_detections, read_seqinfo
 from mifkit.scores import make_score_scale
 from mifkit.tracker import Tracker
@@ -76,3 +76,22 @@ def test_a_gap_after_a_low_score_box_stays_a_gap():
     assert guarded[:, 0].tolist() == frames  # 11 is a 0.3 box: the gap 11 -> 16 is left open
     confident = [0.9] * 16  # the same track with a confident box at 11: filled either way
     np.testing.assert_array_equal(track(person(frames, confident), 20, 0.5), track(person(frames, confident), 20, None))
+
+
+def test_threshold_zero_fills_every_gap_a_detection_bounds():
+    """Every row of a pipeline without predicted boxes is owned by a detection, so a threshold of 0 is
+    the same as no threshold, also in frames where tentative tracks (removed in finalize) had rows."""
+    seq_dir = DATA / "motion" / "seqs" / "MOT17-10-FRCNN"  # many short-lived tentative tracks
+    seq = read_seqinfo(seq_dir)
+    table = read_detections(seq_dir / "det" / "det.txt", seq)
+    outs = []
+    for value in ("null", "0.0"):
+        tracker = Tracker("mi", frame_size=(seq.width, seq.height),
+                          overrides=[f"lifecycle.params.interpolate_min_score={value}"])
+        for f in range(1, seq.length + 1):
+            sel = table.frames == f
+            tracker.update(table.boxes[sel], table.scores[sel], camera_warp=np.eye(2, 3))
+        outs.append(tracker.finish())
+    filled = len(outs[0]) - len(np.concatenate(tracker._rows))
+    assert filled != 0  # the comparison covers interpolated rows
+    np.testing.assert_array_equal(outs[0], outs[1])

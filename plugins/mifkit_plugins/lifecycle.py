@@ -79,15 +79,19 @@ class DefaultLifecycle(LifecycleStage[LifecycleParams]):
     def finalize(self, rows: np.ndarray) -> np.ndarray:
         if len(rows) == 0:
             return rows
+        fill = self.params.interpolate_max_gap > 0
+        ends = None
+        if fill and self.params.interpolate_min_score is not None:
+            # on every row the tracker reported (before tracks are removed), so each frame's rows still
+            # pair one to one with the detections that owned them
+            ends = row_scores(rows, self._row_norm) >= self.params.interpolate_min_score
         confirmed = np.unique(np.concatenate(self._confirmed)) if self._confirmed else np.zeros(0)
-        rows = rows[np.isin(rows[:, 1], confirmed)]
-        ids, counts = np.unique(rows[:, 1], return_counts=True)
-        rows = rows[np.isin(rows[:, 1], ids[counts >= self.params.min_length])]
-        if self.params.interpolate_max_gap > 0:
-            ends = None
-            if self.params.interpolate_min_score is not None:
-                ends = row_scores(rows, self._row_norm) >= self.params.interpolate_min_score
-            rows = interpolate_gaps(rows, self.params.interpolate_max_gap, ends)
+        kept = np.isin(rows[:, 1], confirmed)
+        ids, counts = np.unique(rows[kept, 1], return_counts=True)
+        kept &= np.isin(rows[:, 1], ids[counts >= self.params.min_length])
+        rows = rows[kept]
+        if fill:
+            rows = interpolate_gaps(rows, self.params.interpolate_max_gap, None if ends is None else ends[kept])
         return rows
 
 
