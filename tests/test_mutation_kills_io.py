@@ -130,3 +130,98 @@ def test_umask_without_proc(monkeypatch):
         assert os.umask(0o037) == 0o037  # left as it was
     finally:
         os.umask(old)
+
+
+# ------------------------------------------------------------------------------------ seqinfo.ini
+
+GOOD = {"name": "MOT17-02-FRCNN", "frameRate": "30", "seqLength": "600", "imWidth": "1920", "imHeight": "1080"}
+
+
+def _seq(tmp_path, keys=None, *, text=None, images=()):
+    seq = tmp_path / "MOT17-02-FRCNN"
+    seq.mkdir()
+    if text is None:
+        text = "[Sequence]\n" + "".join(f"{k}={v}\n" for k, v in (GOOD if keys is None else keys).items())
+    (seq / "seqinfo.ini").write_text(text, encoding="utf-8")
+    for name in images:
+        (seq / name).parent.mkdir(parents=True, exist_ok=True)
+        (seq / name).write_bytes(b"")
+    return seq
+
+
+def test_seqinfo_values_and_defaults(tmp_path):
+    from mifkit.io.mot import read_seqinfo
+
+    seq = _seq(tmp_path, {**GOOD, "frameRate": "14.5", "imDir": "frames", "imExt": ".png"},
+               images=["frames/000001.png"])
+    info = read_seqinfo(seq)
+    assert (info.name, info.frame_rate, info.length, info.width, info.height) == ("MOT17-02-FRCNN", 14.5, 600,
+                                                                                    1920, 1080)
+    assert isinstance(info.length, int) and isinstance(info.width, int) and isinstance(info.frame_rate, float)
+    assert info.image_dir == seq / "frames" and info.image_ext == ".png" and info.detector == "FRCNN"
+
+
+def test_seqinfo_defaults_and_limits_inclusive(tmp_path):
+    from mifkit.io.mot import MAX_FRAME_RATE, MAX_IMAGE_SIDE, MAX_SEQ_LENGTH, read_seqinfo
+
+    keys = {"frameRate": f"{MAX_FRAME_RATE:g}", "seqLength": str(MAX_SEQ_LENGTH), "imWidth": str(MAX_IMAGE_SIDE),
+            "imHeight": str(MAX_IMAGE_SIDE)}  # no name, imDir, imExt: the folder's name, img1, .jpg
+    seq = _seq(tmp_path, keys, images=["img1/000001.jpg"])
+    info = read_seqinfo(seq)
+    assert info.name == "MOT17-02-FRCNN" and info.image_dir == seq / "img1" and info.image_ext == ".jpg"
+    assert (info.frame_rate, info.length, info.width) == (MAX_FRAME_RATE, MAX_SEQ_LENGTH, MAX_IMAGE_SIDE)
+    # images of another extension do not count
+    other = tmp_path / "other"
+    other.mkdir()
+    assert read_seqinfo(_seq(other, images=["img1/000001.png"])).image_dir is None
+    nodet = tmp_path / "nodet"
+    nodet.mkdir()
+    assert read_seqinfo(_seq(nodet, {**GOOD, "name": "MOT17-02-X"})).detector is None
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"seqLength": None}, "seqinfo.ini: seqLength: missing key"),
+    ({"frameRate": "fast"}, "seqinfo.ini: frameRate: expected a number, got 'fast'"),
+    ({"imWidth": "0"}, "seqinfo.ini: imWidth: expected a positive number, got '0'"),
+    ({"imWidth": "-5"}, "seqinfo.ini: imWidth: expected a positive number, got '-5'"),
+    ({"imHeight": "inf"}, "seqinfo.ini: imHeight: expected a positive number, got 'inf'"),
+    ({"seqLength": "12.5"}, "seqinfo.ini: seqLength: expected a whole number, got '12.5'"),
+    ({"seqLength": "1000001"}, "seqinfo.ini: seqLength: 1000001 is larger than the limit 1e+06"),
+    ({"imWidth": "16385"}, "seqinfo.ini: imWidth: 16385 is larger than the limit 16384"),
+    ({"frameRate": "1000.5"}, "seqinfo.ini: frameRate: 1000.5 is larger than the limit 1000"),
+    ({"imDir": "../up"}, "seqinfo.ini: imDir: expected a sub-folder name like img1, got '../up': "
+                         "contains a path separator"),
+    ({"imExt": "jpg"}, "seqinfo.ini: imExt: expected a file extension like .jpg, got 'jpg'"),
+    ({"name": "a/b"}, "seqinfo.ini: name: unsafe sequence name 'a/b': contains a path separator; expected a bare "
+                      "file name like MOT17-05-FRCNN"),
+])
+def test_seqinfo_errors_name_the_key_and_what_was_expected(tmp_path, change, message):
+    from mifkit.errors import MifkitError
+    from mifkit.io.mot import read_seqinfo
+
+    keys = {k: v for k, v in {**GOOD, **change}.items() if v is not None}
+    seq = _seq(tmp_path, keys)
+    with pytest.raises(MifkitError) as info:
+        read_seqinfo(seq)
+    assert str(info.value) == f"{seq}/{message}"
+
+
+@pytest.mark.parametrize("text,message", [
+    (None, "missing seqinfo.ini (expected [Sequence] with name, frameRate, seqLength, imWidth, imHeight)"),
+    ("[Other]\nname=x\n", "missing [Sequence] section"),
+    ("[Sequence]\nname=a\nname=b\n", "not a valid ini file: DuplicateOptionError"),
+])
+def test_seqinfo_file_errors(tmp_path, text, message):
+    from mifkit.errors import MifkitError
+    from mifkit.io.mot import read_seqinfo
+
+    if text is None:
+        seq = tmp_path / "empty"
+        seq.mkdir()
+    else:
+        seq = _seq(tmp_path, text=text)
+    with pytest.raises(MifkitError) as info:
+        read_seqinfo(seq)
+    assert info.value.message == message and info.value.file == str(seq / "seqinfo.ini")
+    if text and "name=b" in text:
+        assert info.value.line == 3
