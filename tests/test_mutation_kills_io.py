@@ -225,3 +225,82 @@ def test_seqinfo_file_errors(tmp_path, text, message):
     assert info.value.message == message and info.value.file == str(seq / "seqinfo.ini")
     if text and "name=b" in text:
         assert info.value.line == 3
+
+
+# ------------------------------------------------------------------------------ det, gt and results
+
+def test_result_lines_round_once_sort_by_frame_then_id_and_never_print_minus_zero():
+    from mifkit.io.mot import format_results
+
+    assert format_results(np.zeros((0, 7))) == ""
+    one = np.array([[3, 7, 0.1349, -0.001, 10.1349, 20.0, 0.123449]])
+    assert format_results(one) == "3,7,0.13,0.00,10.00,20.00,0.1234,-1,-1,-1\n"
+    # same frame: by id, not by x; w, h and score of -0.001 / -0.00001 print as zero
+    rows = np.array([[5, 2, 1.0, 2.0, 1.0, 2.0, -0.00001],
+                     [5, 1, 9.0, 8.0, 8.999, 7.999, 0.5],
+                     [4, 9, 3.0, 3.0, 4.0, 4.0, 1.0]])
+    assert format_results(rows).splitlines() == ["4,9,3.00,3.00,1.00,1.00,1.0000,-1,-1,-1",
+                                                 "5,1,9.00,8.00,0.00,0.00,0.5000,-1,-1,-1",
+                                                 "5,2,1.00,2.00,0.00,0.00,0.0000,-1,-1,-1"]
+
+
+def test_gt_is_padded_or_cut_to_nine_columns(tmp_path):
+    from mifkit.io.mot import read_gt
+
+    (tmp_path / "six.txt").write_text("1,1,10,20,30,40\n")
+    np.testing.assert_array_equal(read_gt(tmp_path / "six.txt"), [[1, 1, 10, 20, 30, 40, 1, 1, 1]])
+    (tmp_path / "eight.txt").write_text("1,1,10,20,30,40,0,7\n")
+    np.testing.assert_array_equal(read_gt(tmp_path / "eight.txt"), [[1, 1, 10, 20, 30, 40, 0, 7, 1]])
+    (tmp_path / "ten.txt").write_text("1,1,10,20,30,40,0,7,0.5,9\n")
+    np.testing.assert_array_equal(read_gt(tmp_path / "ten.txt"), [[1, 1, 10, 20, 30, 40, 0, 7, 0.5]])
+    from mifkit.errors import MifkitError
+
+    with pytest.raises(MifkitError, match=r"missing\.txt: ground-truth file gt/gt\.txt not found$"):
+        read_gt(tmp_path / "missing.txt")
+    (tmp_path / "five.txt").write_text("1,1,10,20,30\n")
+    with pytest.raises(MifkitError, match=r"five\.txt:1: expected at least 6 comma-separated columns, got 5$"):
+        read_gt(tmp_path / "five.txt")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("1,-1,1,2,3,4,0.5\n\n2,-1,1,2,3\n", "3: expected at least 7 comma-separated columns, got 5"),
+    ("1,-1,1,2,3,4,0.5\n1,-1,1,2,3,4,x\n", "2: expected a number, got 'x'"),
+    ("1,-1,1,2,3,4,0.5\n1,-1,1,2,3,4,0.5,1\n", "2: expected 7 columns like the first row, got 8"),
+    ("1,-1,1,2,3,4,0.5\n1,-1,1,2,nan,4,0.5\n", "2: NaN or infinite value"),
+    ("1,-1,1,2,3,4,0.5,\n1\t-1\t1\t2\t3\t4\t0.5\n1,-1,1,2,3,4,inf\n", "3: NaN or infinite value"),
+    ("\n", "1: no detections: the file is empty (expected rows frame, id, x, y, w, h, score)"),
+    ("1,-1,1,2,3,4,0.5\n1.5,-1,1,2,3,4,0.5\n", "2: frame number is not an integer"),
+    ("1,-1,1,2,3,4,0.5\n\n0,-1,1,2,3,4,0.5\n", "3: frame numbers start at 1"),
+    ("1000001,-1,1,2,3,4,0.5\n", "1: frame number beyond 1000000 (MAX_SEQ_LENGTH)"),
+    ("1,-1,1,2,-3,4,0.5\n", "1: negative box width"),
+    ("1,-1,1,2,3,-4,0.5\n", "1: negative box height"),
+    ("1,-1,1,-1000001,3,4,0.5\n", "1: box coordinate beyond 1e+06 pixels (MAX_COORDINATE)"),
+    ("1,-1,1,2,3,4,-1000001\n", "1: score beyond +-1e+06 (MAX_ABS_SCORE)"),
+])
+def test_detection_file_errors_name_the_line(tmp_path, text, message):
+    from mifkit.errors import MifkitError
+    from mifkit.io.mot import read_detections
+
+    path = tmp_path / "det.txt"
+    path.write_text(text)
+    with pytest.raises(MifkitError) as info:
+        read_detections(path)
+    assert str(info.value) == f"{path}:{message}"
+
+
+def test_detections_at_the_limits_and_beyond_seq_length(tmp_path):
+    from mifkit.errors import MifkitError
+    from mifkit.io.mot import read_detections
+    from mifkit.stages import SequenceInfo
+
+    path = tmp_path / "det.txt"
+    path.write_text("3,-1,1e6,2,0,0,1e6\n1,-1,-1e6,2,3,4,-1e6\n")
+    table = read_detections(path)
+    assert table.frames.tolist() == [1, 3] and table.frames.dtype == np.int64
+    np.testing.assert_array_equal(table.boxes, [[-1e6, 2, -1e6 + 3, 6], [1e6, 2, 1e6, 2]])
+    assert table.scores.tolist() == [-1e6, 1e6]
+    seq = SequenceInfo("s", 25.0, 2, 640, 480)
+    with pytest.raises(MifkitError) as info:
+        read_detections(path, seq)
+    assert str(info.value) == f"{path}:1: frame 3 is beyond seqLength 2 of seqinfo.ini"
+    assert len(read_detections(path, SequenceInfo("s", 25.0, 3, 640, 480))) == 2
