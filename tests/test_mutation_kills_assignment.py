@@ -148,3 +148,10 @@ def test_large_problem_solves_each_hard_component_apart(lapjv_shapes):
     assert lapjv_shapes == [(2, 2)] * n_blocks
     # each block: (0,1) + (1,0) = 0.35 beats (0,0) + (1,1) = 0.6
     assert pairs(mr, mc) == [(2 * b + i, 2 * b + 1 - i) for b in range(n_blocks) for i in (0, 1)]
+
+
+def test_no_limit_keeps_max_cardinality_over_a_wide_negative_range():
+    # Costs -1 .. 3: two expensive matches (0, 1) + (1, 0) must beat the single cheap (0, 0). A cost
+    # range measured wrongly (max + min instead of max - min) lets the single match win.
+    mr, mc = solve_sparse(2, 2, np.array([0, 0, 1]), np.array([0, 1, 0]), np.array([-1.0, 3.0, 3.0]), np.inf)
+    assert pairs(mr, mc) == [(0, 1), (1, 0)]
