@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -141,8 +141,9 @@ class EccCameraMotion:
         self._full_shape: tuple[int, int] | None = None
         self._small_size: tuple[int, int] | None = None  # (width, height) of the working image
         self._prev_boxes: np.ndarray | None = None  # full-resolution detections of the previous frame
-        if getattr(self, "guard", None) is not None:
-            self.guard.reset()
+        guard = getattr(self, "guard", None)
+        if guard is not None:
+            guard.reset()
 
     @property
     def effective_downscale(self) -> tuple[float, float] | None:
@@ -175,7 +176,8 @@ class EccCameraMotion:
             return None
         if boxes.ndim != 2 or boxes.shape[1] != 4:
             raise ValueError(f"boxes must have shape (N, 4) as x1, y1, x2, y2, got {boxes.shape}")
-        sx, sy = self.effective_downscale
+        assert self._full_shape is not None and self._small_size is not None  # set by _prepare, called first
+        sx, sy = self._full_shape[1] / self._small_size[0], self._full_shape[0] / self._small_size[1]
         ws, hs = self._small_size
         # full-resolution pixel x covers working pixel (x + 0.5) / sx - 0.5; round outwards
         x1 = np.clip(np.floor((boxes[:, 0] + 0.5) / sx - 0.5), 0, ws).astype(int)
@@ -195,8 +197,9 @@ class EccCameraMotion:
         cv2.resize maps working pixel u to full pixel ``x = S u + c`` with ``c = (S - 1) / 2`` (pixel
         centres), so ``A = [S L S^-1 | S t + c - S L S^-1 c]``.
         """
-        sx, sy = self.effective_downscale
-        S = np.array([sx, sy])
+        scale = self.effective_downscale
+        assert scale is not None  # a frame has been seen
+        S = np.array(scale)
         c = (S - 1.0) / 2.0
         L = W[:, :2] * S[:, None] / S[None, :]
         t = S * W[:, 2] + c - L @ c
@@ -220,17 +223,18 @@ class EccCameraMotion:
         A = self._align(prev, prev_mask, small, mask)
         if self.guard is None:
             return identity_warp() if A is None else A
+        assert self._full_shape is not None
         h, w = self._full_shape
         return self.guard(A, w, h, prev_boxes, self._prev_boxes)
 
     def _align(self, prev: np.ndarray, prev_mask, small: np.ndarray, mask) -> np.ndarray | None:
         """ECC from the previous working image to this one, in full-resolution pixels; None on failure."""
-        W = np.eye(2, 3, dtype=np.float32)
+        W: Any = np.eye(2, 3, dtype=np.float32)
         criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, self.max_iter, self.eps)
         mode = _WARP_MODES[self.warp_mode]
         try:
             if _HAVE_TEMPLATE_MASK and (mask is not None or prev_mask is not None):
-                ones = None
+                ones: Any = None
                 if mask is None or prev_mask is None:
                     ones = np.full(small.shape, 255, dtype=np.uint8)
                 cc, W = cv2.findTransformECCWithMask(prev, small, prev_mask if prev_mask is not None else ones,
@@ -447,6 +451,7 @@ class EccCamera(CameraStage[EccParams]):
 
     def stats(self) -> dict[str, float | int]:
         guard = self.ecc.guard
+        assert guard is not None  # the stage always builds its estimator with a guard
         return {"ecc_calls": self.ecc.calls, "ecc_nonconvergences": self.ecc.failures,
                 "ecc_implausible": guard.implausible, "ecc_disagreements": guard.disagreements,
                 "ecc_fallbacks": guard.fallbacks, "ecc_still": guard.still}
