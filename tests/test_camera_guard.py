@@ -3,7 +3,6 @@ replaced for that frame by the identity or the last trusted warp, and counted in
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
