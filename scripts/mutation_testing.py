@@ -80,6 +80,10 @@ def configure(copy: Path, files: list[str], tests: list[str]) -> None:
     text = re.sub(r"(?m)^only_mutate = \[.*?\]$", "only_mutate = " + repr(files).replace("'", '"'), text, flags=re.S)
     text = re.sub(r"(?m)^pytest_add_cli_args_test_selection = \[.*?\]$",
                   "pytest_add_cli_args_test_selection = " + repr(tests).replace("'", '"'), text, flags=re.S)
+    # mutmut runs the tests from mutants/, so the fixtures that tests find beside the package
+    # (helpers.ROOT: examples/, pipelines/) must be copied there too
+    if not re.search(r"(?m)^also_copy = ", text):
+        text = text.replace("[tool.mutmut]\n", '[tool.mutmut]\nalso_copy = ["examples", "pipelines"]\n', 1)
     pyproject.write_text(text, encoding="utf-8")
 
 
