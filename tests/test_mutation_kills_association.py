@@ -201,3 +201,50 @@ def test_mift_cost_exactly_at_max_cost_matches():
     max_cost = float(1.0 - pair_iou(np.array([BOX]), np.array([SHIFTED]))[0])
     st = MiftAssociation(MiftParams(max_cost=max_cost), SEQ)
     assert pairs(st, problem([BOX], [SHIFTED])) == [(0, 0)]
+
+
+# Hard component for the limit: (0, 0) alone (cost 0) or (0, 1) + (1, 0) (costs 2/3 and 1/2);
+# (1, 1) is no candidate. The pair alone wins while the limit L < 2/3 + 1/2 - 0, i.e. at
+# L = 1 - min_iou (0.8 or 0.7); a limit above 1.17 would take the two.
+LIMIT_TRACKS = [[0.0, 0.0, 10.0, 20.0], [0.0, 0.0, 10.0, 40.0]]
+LIMIT_DETS = [[0.0, 0.0, 10.0, 20.0], [5.0, 0.0, 15.0, 20.0]]
+
+
+@pytest.mark.parametrize("stage", [IoUAssociation(IoUParams(), SEQ), MifAssociation(MifParams(), SEQ)])
+def test_the_limit_is_one_minus_min_iou(stage):
+    prob = problem(LIMIT_TRACKS, LIMIT_DETS)
+    sparse = Candidates(np.array([0, 0, 1], dtype=np.intp), np.array([0, 1, 0], dtype=np.intp), 2, 2)
+    prob = AssociationInput(prob.frame, prob.tracks, prob.track_boxes, prob.detections, sparse, None, 4, None)
+    assert pairs(stage, prob) == [(0, 0)]
+    # and no pair below min_iou (0.3 for iou, 0.2 for mif): IoU 0.15 and 0 never match
+    assert pairs(stage, problem([[0.0, 0.0, 10.0, 20.0]], [[0.0, 0.0, 10.0, 3.0]])) == []
+    assert pairs(stage, problem([BOX], [FAR])) == []
+
+
+def test_mif_gates_a_track_with_exactly_gate_min_hits():
+    st = MifAssociation(MifParams(gate_min_hits=3), SEQ)
+    assert pairs(st, problem([BOX], [SHIFTED], hits=[3], md=[50.0])) == []
+    assert pairs(st, problem([BOX], [SHIFTED], hits=[2], md=[50.0])) == [(0, 0)]
+
+
+def test_mift_needs_appearance_only_where_motion_cannot_decide():
+    assert MiftAssociation(MiftParams(), SEQ).needs_appearance(problem([BOX], [SHIFTED])) is None
+    st = MiftAssociation(MiftParams(embed_margin=0.1, high_score=0.5), SEQ)
+    # one track of the previous frame for the detection: settled by motion
+    assert st.needs_appearance(problem([BOX], [SHIFTED], md=[1.0])).tolist() == [False]
+    # a lost track only: appearance decides
+    assert st.needs_appearance(problem([BOX], [SHIFTED], tsu=[3], md=[1.0])).tolist() == [True]
+    # two tracks within the margin (d_m 0.4 both) for one detection: contested
+    close = [120.0, 100.0, 160.0, 200.0]
+    assert st.needs_appearance(problem([BOX, close], [SHIFTED], md=[1.0, 1.0])).tolist() == [True]
+    # the same two, one far behind (d_m 1 - 1/3): settled
+    behind = [120.0, 100.0, 160.0, 200.0]
+    assert st.needs_appearance(problem([SHIFTED, behind], [SHIFTED], md=[1.0, 1.0])).tolist() == [False]
+    # one track within the margin for two detections: both contested
+    assert st.needs_appearance(problem([BOX], [SHIFTED, [90.0, 100.0, 130.0, 200.0]],
+                                       md=[1.0, 1.0])).tolist() == [True, True]
+    # a low-score detection only meets IoU in round 2: never embedded
+    assert st.needs_appearance(problem([BOX], [SHIFTED], scores=[0.2], md=[1.0])).tolist() == [False]
+    # a pair above max_cost settles nothing
+    st = MiftAssociation(MiftParams(embed_margin=0.1, max_cost=0.3), SEQ)
+    assert st.needs_appearance(problem([BOX], [SHIFTED], md=[1.0])).tolist() == [True]
