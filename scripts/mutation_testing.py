@@ -70,8 +70,9 @@ def _in_copy(rel: str) -> str:
     return rel[len("plugins/"):] if rel.startswith("plugins/mifkit_plugins/") else rel
 
 
-def configure(copy: Path, files: list[str], tests: list[str]) -> None:
-    """Replace [tool.mutmut]'s only_mutate and test selection in the copy's pyproject.toml."""
+def configure(copy: Path, files: list[str], tests: list[str], deselect: list[str] | tuple[str, ...] = ()) -> None:
+    """Replace [tool.mutmut]'s only_mutate and test selection in the copy's pyproject.toml; `deselect`:
+    pytest node ids left out (a test that fails on the unmutated tree stops mutmut before it starts)."""
     pyproject = copy / "pyproject.toml"
     text = pyproject.read_text(encoding="utf-8")
     tests = [t for t in tests if (copy / t).exists()]
@@ -82,6 +83,9 @@ def configure(copy: Path, files: list[str], tests: list[str]) -> None:
                   "pytest_add_cli_args_test_selection = " + repr(tests).replace("'", '"'), text, flags=re.S)
     # mutmut runs the tests from mutants/, so the fixtures that tests find beside the package
     # (helpers.ROOT: examples/, pipelines/) must be copied there too
+    if deselect:
+        extra = "".join(f', "--deselect", "{node}"' for node in deselect)
+        text = re.sub(r"(?m)^(pytest_add_cli_args = \[.*?)\]$", lambda m: m.group(1) + extra + "]", text)
     if not re.search(r"(?m)^also_copy = ", text):
         text = text.replace("[tool.mutmut]\n", '[tool.mutmut]\nalso_copy = ["examples", "pipelines"]\n', 1)
     pyproject.write_text(text, encoding="utf-8")
@@ -97,12 +101,12 @@ def parse_results(text: str) -> dict[str, str]:
     return out
 
 
-def run_module(name: str, work: Path, out: Path, max_children: int) -> dict[str, str]:
+def run_module(name: str, work: Path, out: Path, max_children: int, deselect: list[str] | tuple[str, ...] = ()) -> dict[str, str]:
     files, tests = MODULES[name]
     tests = [*tests, KILLS.format(name)]  # configure() drops the files that do not exist
     copy = work / name
     copy_tree(copy)
-    configure(copy, files, tests)
+    configure(copy, files, tests, deselect)
     env = dict(os.environ, PYTHONPATH=str(copy / "mutants"))
     mutmut = [sys.executable, "-m", "mutmut"]
     log = out / f"mutmut-{name}.log"
@@ -131,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=str(ROOT / "runs" / "mutation"))
     parser.add_argument("--max-children", type=int, default=2, help="mutants tested in parallel")
     parser.add_argument("--keep", action="store_true", help="keep the copies (to inspect mutants)")
+    parser.add_argument("--deselect", action="append", default=[], metavar="NODEID",
+                        help="leave out a test that fails on the unmutated tree (repeatable)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -142,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for name in args.modules or list(MODULES):
             start = time.time()
-            results = run_module(name, work, out, args.max_children)
+            results = run_module(name, work, out, args.max_children, args.deselect)
             counts = {s: sum(1 for v in results.values() if v == s) for s in STATUSES}
             total = len(results)
             rate = 100.0 * counts["killed"] / total if total else 0.0
