@@ -101,7 +101,8 @@ def parse_results(text: str) -> dict[str, str]:
     return out
 
 
-def run_module(name: str, work: Path, out: Path, max_children: int, deselect: list[str] | tuple[str, ...] = ()) -> dict[str, str]:
+def run_module(name: str, work: Path, out: Path, max_children: int,
+               deselect: list[str] | tuple[str, ...] = ()) -> dict[str, str]:
     files, tests = MODULES[name]
     tests = [*tests, KILLS.format(name)]  # configure() drops the files that do not exist
     copy = work / name
