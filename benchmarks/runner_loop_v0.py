@@ -58,7 +58,7 @@ def legacy_track(seq_dir, pipeline, registry, options) -> tuple[int, float, np.n
 
         t0 = clock()
         if cam_source is not None:
-            frame.camera_warp = cam_source.cached_warp(f)
+            frame.camera_warp = cam_source.cached[f - 1]  # type: ignore[index]
         t1 = clock()
         timers["camera"] += t1 - t0
         if n_tracks:

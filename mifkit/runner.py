@@ -106,10 +106,6 @@ class CameraMotionSource:
                 raise MifkitError(f"motion stage '{motion_name}' needs camera motion for sequence '{seq.name}': "
                                   f"it has no images and {where}", key="--camera-motion")
 
-    def cached_warp(self, frame_index: int) -> np.ndarray | None:
-        """The file's warp for this frame, or None: the tracker's camera stage estimates it."""
-        return None if self.cached is None else self.cached[frame_index - 1]
-
     def record(self, warp: np.ndarray | None) -> None:
         if self.cached is None and warp is not None:
             self.computed.append(warp)
@@ -154,13 +150,16 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
     bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left").tolist()
     boxes, scores = table.boxes, table.scores
     update = tracker.update
+    cached = cameras.cached if cameras is not None else None  # warps read from a file, else estimated
     for f in range(1, seq.length + 1):
         lo, hi = bounds[f - 1], bounds[f]
         image = partial(loader, f) if loader is not None else None
         if cameras is None:
             update(boxes[lo:hi], scores[lo:hi], image=image)
+        elif cached is not None:
+            update(boxes[lo:hi], scores[lo:hi], image=image, camera_warp=cached[f - 1])
         else:
-            update(boxes[lo:hi], scores[lo:hi], image=image, camera_warp=cameras.cached_warp(f))
+            update(boxes[lo:hi], scores[lo:hi], image=image)
             cameras.record(tracker.last_camera_warp)
         if progress is not None and f % 50 == 0:
             progress.update(50)
@@ -174,10 +173,10 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
     stats = tracker.stats()
     if cameras is not None and cameras.stale:
         stats["camera_motion.stale_cache_recomputed"] = 1
-    t = tracker.timings
-    return SequenceResult(seq.name, rows, seq.length, t.loop_seconds, dict(t.stage_seconds), stats)
     if cameras is not None and cameras.identity:
         stats["camera_motion.static_assumed"] = 1  # sequences run with Ic = 0 (no camera stage, no file)
+    t = tracker.timings
+    return SequenceResult(seq.name, rows, seq.length, t.loop_seconds, dict(t.stage_seconds), stats)
 
 
 def _worker(args) -> SequenceResult:

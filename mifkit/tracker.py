@@ -52,6 +52,7 @@ from mifkit.tracks import TrackStore
 TIMED = ("camera", "motion", "refine", "blocking", "reid", "appearance", "association", "lifecycle")
 ImageInput = Union[np.ndarray, Callable[[], np.ndarray], None]
 _EMPTY_IDX = np.zeros(0, dtype=np.intp)
+_min, _all, _any = np.minimum.reduce, np.logical_and.reduce, np.logical_or.reduce  # no Python wrappers per frame
 _SIDES = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # x1 y1 x2 y2 -> width, height
 
 
@@ -146,7 +147,7 @@ def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
     # (and below 1e154), no negative width or height means ordered corners. The detailed checks
     # run only to word the error.
     flat = b.ravel()
-    if not (math.isfinite(flat @ flat) and math.isfinite(s @ s) and not np.count_nonzero(b @ _SIDES < 0)):
+    if not (math.isfinite(flat @ flat) and math.isfinite(s @ s) and _min(b @ _SIDES, axis=None) >= 0):
         if not math.isfinite(flat @ flat):
             raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
         if not math.isfinite(s @ s):
@@ -246,7 +247,7 @@ class Tracker:
         f = self._frame
         dets, raw, input_rows = self._filter(boxes, raw)
         self._detections_seen += len(dets)
-        frame = Frame(f, self.sequence, _loader(image, self.sequence))
+        frame = Frame(f, self.sequence, None if image is None else _loader(image, self.sequence))
         store = self._store
         mstate, astate = store.columns["motion"], store.columns["appearance"]
         motion, lifecycle, appearance = self._motion, self._lifecycle, self._appearance
@@ -255,7 +256,8 @@ class Tracker:
 
         t0 = clock()
         if self.uses_camera_motion:
-            frame.camera_warp = self._warp(frame, dets, camera_warp)
+            frame.camera_warp = self.last_camera_warp = \
+                camera_warp if camera_warp is not None else self._estimate_warp(frame, dets)
         t1 = clock()
         timers["camera"] += t1 - t0
         if n_tracks:
@@ -432,10 +434,8 @@ class Tracker:
             out[known] = self._appearance.distance(astate, sub, emb, dets, frame)
         return out
 
-    def _warp(self, frame: Frame, dets: Detections, given: np.ndarray | None) -> np.ndarray:
-        if given is not None:
-            warp = given
-        elif self._camera.active:
+    def _estimate_warp(self, frame: Frame, dets: Detections) -> np.ndarray:
+        if self._camera.active:
             from mifkit.camera.files import quantize_warp
 
             # Estimated warps are kept at camera-motion-file precision, so a run that caches them
@@ -444,7 +444,6 @@ class Tracker:
         else:
             self._identity_warps += 1  # no camera information at all: a static camera is assumed
             warp = np.eye(2, 3)
-        self.last_camera_warp = warp
         return warp
 
     def _regress(self, frame: Frame, pred: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -495,16 +494,15 @@ class Tracker:
             block[:, 0] = f
             block[:, 1] = ids
             block[:, 2:6] = boxes
-            if not np.count_nonzero(rep_det < 0):  # the usual case: every reported track was matched
+            if len(rep_det) and _min(rep_det) >= 0:  # the usual case: every reported track was matched
                 block[:, 6] = raw[rep_det]
             else:
                 block[:, 6] = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
             self._rows.append(block)
             confirmed = lifecycle.confirmed(view, frame)[rep_rows]
-            n_confirmed = np.count_nonzero(confirmed)
-            if n_confirmed == len(confirmed):
+            if _all(confirmed):
                 tracks = _tracks_of(f, block, ids, rep_det, input_rows)
-            elif n_confirmed:
+            elif _any(confirmed):
                 sel = confirmed.nonzero()[0]
                 tracks = _tracks_of(f, block[sel], ids[sel], rep_det[sel], input_rows)
         keep = lifecycle.keep(view, frame)
