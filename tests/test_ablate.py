@@ -61,12 +61,23 @@ def test_ablate_writes_markdown_and_csv(tmp_path):
     assert text.splitlines()[0].startswith("| Method") and "| Kalman+ECC" in text
 
 
-def test_row_without_camera_motion_is_a_note_not_a_crash(tmp_path):
+def test_row_without_camera_motion_assumes_a_static_camera(tmp_path):
+    """No camera stage and no --camera-motion: MI runs with identity warps (Ic = 0), exactly as with
+    camera-motion files that hold the identity."""
     ab = write_setup(tmp_path)
     ab.write_text("rows:\n  - {label: MI, pipeline: mi_nocam.yaml}\n  - {label: Kalman, pipeline: base.yaml}\n")
     results = run_ablation(load_ablation(ab), DATA, tmp_path / "out")  # no --camera-motion
-    assert results[0].figures == {} and "camera" in results[0].note
-    assert results[1].figures["HOTA"] > 0
+    assert results[0].note == "" and results[0].figures["HOTA"] > 0 and results[1].figures["HOTA"] > 0
+    still = tmp_path / "still"
+    still.mkdir()
+    for seq in sorted(DATA.iterdir()):
+        n = int(next(line for line in (seq / "seqinfo.ini").read_text().splitlines()
+                     if line.startswith("seqLength=")).split("=")[1])
+        (still / f"GMC-{seq.name}.txt").write_text("".join(f"{i}\t1\t0\t0\t0\t1\t0\n" for i in range(n)))
+    explicit = run_ablation(load_ablation(ab), DATA, tmp_path / "explicit", camera_motion=still)
+    for seq in sorted(DATA.iterdir()):
+        name = f"{seq.name}.txt"
+        assert (tmp_path / "out" / "mi" / name).read_bytes() == (tmp_path / "explicit" / "mi" / name).read_bytes()
 
 
 def test_cli_ablate(tmp_path, capsys):
