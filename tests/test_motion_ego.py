@@ -84,5 +84,6 @@ def test_ecc_camera_stage_recovers_a_shift_and_counts_failures():
     A = cam.estimate(Frame(2, seq, imgs.get), none)
     np.testing.assert_allclose(A[:, 2], [4.0, -2.0], atol=0.1)
     cam.estimate(Frame(3, seq, imgs.get), none)  # a black frame cannot be aligned
-    assert cam.stats() == {"ecc_calls": 3, "ecc_nonconvergences": 1}
+    assert cam.stats() == {"ecc_calls": 3, "ecc_nonconvergences": 1, "ecc_implausible": 0, "ecc_disagreements": 0,
+                           "ecc_fallbacks": 1, "ecc_still": 0}
     assert EccCamera.needs_images
