@@ -63,7 +63,8 @@ def preprocess_detections(table: DetectionTable, params: DetectionParams, score_
     return table.select(np.concatenate(kept) if kept else np.zeros(0, dtype=np.intp))
 
 class CameraMotionSource:
-    """Per-frame camera warps: from a camera-motion file when one exists, else from the camera stage.
+    """Per-frame camera warps: from a camera-motion file when one exists, else from the camera stage,
+    else (camera stage 'none') the identity: a static camera, with `identity` set for the notice.
 
     With a camera-motion folder given, warps computed from images are written there afterwards
     (same format) with a source record of the camera stage and its parameters, so a second run with
