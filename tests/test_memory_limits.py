@@ -24,7 +24,13 @@ import resource, sys
 resource.setrlimit(resource.RLIMIT_DATA, ({limit} * 2**20, {limit} * 2**20))
 from mifkit.cli import main
 code = main(sys.argv[1:])
-print("rc", code, "maxrss_mb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)
+# VmHWM is this process image's own peak; ru_maxrss would keep the forking parent's (pytest's) across exec
+try:
+    with open("/proc/self/status") as status:
+        peak_kb = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print("rc", code, "maxrss_mb", peak_kb // 1024)
 """
 
 
