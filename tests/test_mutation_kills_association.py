@@ -248,3 +248,7 @@ def test_mift_needs_appearance_only_where_motion_cannot_decide():
     # a pair above max_cost settles nothing
     st = MiftAssociation(MiftParams(embed_margin=0.1, max_cost=0.3), SEQ)
     assert st.needs_appearance(problem([BOX], [SHIFTED], md=[1.0])).tolist() == [True]
+    # ... and a pair exactly at max_cost still settles its detection (associate may take it)
+    at = float(1.0 - pair_iou(np.array([BOX]), np.array([SHIFTED]))[0])
+    st = MiftAssociation(MiftParams(embed_margin=0.1, max_cost=at), SEQ)
+    assert st.needs_appearance(problem([BOX], [SHIFTED], md=[1.0])).tolist() == [False]
