@@ -146,11 +146,10 @@ def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
     # The common case in a few cheap calls: a finite sum of squares means every value is finite
     # (and below 1e154), no negative width or height means ordered corners. The detailed checks
     # run only to word the error.
-    flat = b.ravel()
-    if not (math.isfinite(flat @ flat) and math.isfinite(s @ s) and _min(b @ _SIDES, axis=None) >= 0):
-        if not math.isfinite(flat @ flat):
+    if not (math.isfinite(np.vdot(b, b)) and math.isfinite(np.dot(s, s)) and _min(b @ _SIDES, axis=None) >= 0):
+        if not math.isfinite(np.vdot(b, b)):
             raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
-        if not math.isfinite(s @ s):
+        if not math.isfinite(np.dot(s, s)):
             raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
         raise ValueError("boxes_xyxy: x2 < x1 or y2 < y1 (expected x1, y1, x2, y2, not x, y, w, h)")
     return b, s
@@ -239,8 +238,9 @@ class Tracker:
             raise RuntimeError("finish() was called: call reset() to track a new stream")
         boxes, raw = _as_boxes(boxes_xyxy, scores)
         if camera_warp is not None:
-            camera_warp = np.asarray(camera_warp, dtype=np.float64)
-            if camera_warp.shape != (2, 3) or not math.isfinite(camera_warp.sum()):
+            if type(camera_warp) is not np.ndarray or camera_warp.dtype != np.float64:
+                camera_warp = np.asarray(camera_warp, dtype=np.float64)
+            if camera_warp.shape != (2, 3) or not math.isfinite(np.vdot(camera_warp, camera_warp)):
                 raise ValueError(f"camera_warp: expected a finite (2, 3) matrix, got shape {camera_warp.shape}")
         timers = self.timings.stage_seconds
         self._frame += 1
@@ -518,8 +518,8 @@ def _tracks_of(frame: int, block: np.ndarray, ids: np.ndarray, rep_det: np.ndarr
     """The caller's view of this frame's rows: read-only, so neither side can change the other's."""
     origin = rep_det if input_rows is None else np.where(rep_det >= 0, input_rows[rep_det], -1)
     boxes, scores = block[:, 2:6], block[:, 6]
-    boxes.flags.writeable = False  # views of the rows `finish` returns; ids and origin are fresh arrays
-    scores.flags.writeable = False
+    boxes.setflags(write=False)  # views of the rows `finish` returns; ids and origin are fresh arrays
+    scores.setflags(write=False)
     return Tracks(frame, ids, boxes, scores, origin)
 
 
