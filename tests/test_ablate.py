@@ -75,6 +75,8 @@ def test_row_without_camera_motion_assumes_a_static_camera(tmp_path):
                      if line.startswith("seqLength=")).split("=")[1])
         (still / f"GMC-{seq.name}.txt").write_text("".join(f"{i}\t1\t0\t0\t0\t1\t0\n" for i in range(n)))
     explicit = run_ablation(load_ablation(ab), DATA, tmp_path / "explicit", camera_motion=still)
+    accuracy = ("HOTA", "MOTA", "IDF1", "IDSW")
+    assert [explicit[0].figures[k] for k in accuracy] == [results[0].figures[k] for k in accuracy]
     for seq in sorted(DATA.iterdir()):
         name = f"{seq.name}.txt"
         assert (tmp_path / "out" / "mi" / name).read_bytes() == (tmp_path / "explicit" / "mi" / name).read_bytes()
