@@ -63,3 +63,16 @@ def test_too_few_inliers_is_a_failure():
     ego = EgoMotion(EgoParams(min_inliers=1000), SEQ)  # more than the corners there are
     assert ego.fundamental(g1, g2) is None
     assert (ego.estimates, ego.failures) == (1, 1)
+
+
+def test_estimates_and_failures_are_counted_per_call():
+    g1, g2, _, _ = two_views()
+    flat = np.full_like(g1, 128)
+    ego = EgoMotion(EgoParams(), SEQ)
+    assert ego.fundamental(g1, g2) is not None and ego.fundamental(g1, g2) is not None
+    assert (ego.estimates, ego.failures) == (2, 0)
+    assert ego.fundamental(flat, flat) is None and ego.fundamental(flat, flat) is None  # no corners
+    assert ego.stats() == {"fundamental_estimates": 4, "fundamental_failures": 2}
+    # corners found but not followed (the second image is flat): the tracking check fails
+    assert ego.fundamental(g1, flat) is None and ego.fundamental(g1, flat) is None
+    assert (ego.estimates, ego.failures) == (6, 4)
