@@ -11,14 +11,10 @@ other) checkpoint given where a refine head is expected is refused on one line.
 
 from __future__ import annotations
 
-import io
-from importlib import resources
 from pathlib import Path
 
-import torch
-
+from mifkit.checkpoints import packaged_weights, read_checkpoint_file, write_checkpoint
 from mifkit.errors import MifkitError
-from mifkit.io.atomic import atomic_write_bytes
 from mifkit.refine.head import RefineHead, RefineHeadConfig
 
 FORMAT = "mifkit-refine-head"
@@ -39,37 +35,17 @@ def save_checkpoint(path: str | Path, model: RefineHead, *, train_args: dict | N
         "history": list(history or []),
         "held_out_eval": dict(held_out_eval or {}),
     }
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    return atomic_write_bytes(path, buf.getvalue())
+    return write_checkpoint(path, payload)
 
 
 def packaged_head_path():
-    return resources.files("mifkit").joinpath("weights").joinpath(PACKAGED_HEAD)
+    return packaged_weights(PACKAGED_HEAD)
 
 
 def read_checkpoint(path: str | Path | None = None) -> dict:
     """The checkpoint dict (``None``: the head shipped in ``mifkit/weights``)."""
-    if path is None:
-        ref = packaged_head_path()
-        if not ref.is_file():
-            raise MifkitError(f"the packaged refine head is missing ({PACKAGED_HEAD})", file=str(ref))
-        with resources.as_file(ref) as real:
-            return read_checkpoint(real)
-    p = Path(path)
-    if not p.is_file():
-        raise MifkitError("refine checkpoint not found", file=p)
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a file that is not a checkpoint
-        raise MifkitError(f"cannot read refine checkpoint ({exc.__class__.__name__})", file=p) from None
-    kind = ckpt.get("format") if isinstance(ckpt, dict) else None
-    if kind != FORMAT:
-        what = f"a {kind!r} checkpoint" if isinstance(kind, str) else "not a mifkit checkpoint"
-        raise MifkitError(f"expected a {FORMAT} checkpoint (from `mifkit refine train`), got {what}", file=p)
-    if int(ckpt.get("version", 0)) > VERSION:
-        raise MifkitError(f"checkpoint version {ckpt.get('version')} is newer than this mifkit ({VERSION})", file=p)
-    return ckpt
+    return read_checkpoint_file(path, fmt=FORMAT, version=VERSION, packaged=PACKAGED_HEAD,
+                                what="refine checkpoint", made_by="mifkit refine train")
 
 
 def load_head(path: str | Path | None = None) -> tuple[RefineHead, dict]:

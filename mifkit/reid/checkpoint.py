@@ -14,14 +14,10 @@ Writes are atomic (temporary file + rename), so an interrupted run never leaves 
 
 from __future__ import annotations
 
-import io
-from importlib import resources
 from pathlib import Path
 
-import torch
-
+from mifkit.checkpoints import packaged_weights, read_checkpoint_file, write_checkpoint
 from mifkit.errors import MifkitError
-from mifkit.io.atomic import atomic_write_bytes
 from mifkit.reid.mifnet import MIFNet, MIFNetConfig
 
 FORMAT = "mifkit-mifnet"
@@ -45,35 +41,17 @@ def save_checkpoint(path: str | Path, model: MIFNet, *, train_args: dict | None 
     }
     if optimizer_state is not None:
         payload["optimizer_state"] = optimizer_state
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    return atomic_write_bytes(path, buf.getvalue())
+    return write_checkpoint(path, payload)
 
 
 def packaged_mifnet_path():
-    return resources.files("mifkit").joinpath("weights", PACKAGED_MIFNET)
+    return packaged_weights(PACKAGED_MIFNET)
 
 
 def read_checkpoint(path: str | Path | None = None) -> dict:
     """Read a checkpoint dict (``None``: the one shipped in ``mifkit/weights``)."""
-    if path is None:
-        ref = packaged_mifnet_path()
-        if not ref.is_file():
-            raise MifkitError(f"the packaged paper-model checkpoint is missing ({PACKAGED_MIFNET})", file=str(ref))
-        with resources.as_file(ref) as real:
-            return read_checkpoint(real)
-    p = Path(path)
-    if not p.is_file():
-        raise MifkitError("checkpoint not found", file=p)
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise MifkitError(f"cannot read checkpoint: {exc}", file=p) from exc
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise MifkitError(f"not a {FORMAT} checkpoint", file=p)
-    if int(ckpt.get("version", 0)) > VERSION:
-        raise MifkitError(f"checkpoint version {ckpt.get('version')} is newer than this mifkit ({VERSION})", file=p)
-    return ckpt
+    return read_checkpoint_file(path, fmt=FORMAT, version=VERSION, packaged=PACKAGED_MIFNET,
+                                what="paper-model checkpoint", made_by="mifkit reid train")
 
 
 def load_mifnet(path: str | Path | None = None) -> tuple[MIFNet, dict]:
