@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -17,12 +17,10 @@ import numpy as np
 from mifkit.errors import MifkitError
 from mifkit.geometry import nms
 from mifkit.io.detections import check_frames, read_detection_file
+from mifkit.onnx_models import onnx_session
 from mifkit.params import param
 from mifkit.plugins import hookimpl
 from mifkit.stages import Detections, DetectorStage, Frame, SequenceInfo
-
-ORT_INSTALL = "pip install onnxruntime"
-
 
 # --------------------------------------------------------------------------- file
 
@@ -83,32 +81,6 @@ class OnnxParams:
     threads: int = param(0, "onnxruntime intra-op threads; 0 = onnxruntime's default", ge=0)
 
 
-_SESSIONS: dict[tuple[str, int, int, int], Any] = {}
-"""onnxruntime sessions cached per process by (model path, mtime, size, threads)."""
-
-
-def _session(model: Path, threads: int) -> Any:
-    try:
-        import onnxruntime as ort
-    except ImportError:
-        raise MifkitError(f"the onnx detector needs onnxruntime, which is not installed: {ORT_INSTALL}",
-                          key="detector.use") from None
-    if not model.is_file():
-        raise MifkitError("ONNX model not found", file=model, key="detector.params.model")
-    st = model.stat()
-    key = (str(model.resolve()), st.st_mtime_ns, st.st_size, threads)
-    if key not in _SESSIONS:
-        options = ort.SessionOptions()
-        options.log_severity_level = 3
-        if threads:
-            options.intra_op_num_threads = threads
-        try:
-            _SESSIONS[key] = ort.InferenceSession(str(model), sess_options=options,
-                                                  providers=["CPUExecutionProvider"])
-        except Exception as err:  # onnxruntime raises its own exception types for unreadable models
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise MifkitError(f"not a loadable ONNX model: {first}", file=model) from None
-    return _SESSIONS[key]
 
 
 def letterbox(image: np.ndarray, size_hw: tuple[int, int], *, center: bool,
@@ -184,7 +156,7 @@ class OnnxDetector(DetectorStage[OnnxParams]):
         if not params.model:
             raise MifkitError("expected the path of an ONNX model", key="detector.params.model")
         self.model = Path(params.model)
-        self.session = _session(self.model, params.threads)
+        self.session = onnx_session(self.model, params.threads, kind="detector")
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
         if len(inputs) != 1 or not outputs:
             raise MifkitError(f"expected one image input and at least one output, got {len(inputs)} input(s) and "

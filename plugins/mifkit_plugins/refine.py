@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from mifkit.errors import MifkitError
+from mifkit.onnx_models import onnx_session
 from mifkit.params import NoParams, param
 from mifkit.plugins import hookimpl
 from mifkit.stages import Frame, RefineStage, SequenceInfo
@@ -118,32 +119,6 @@ class OnnxRefineParams(RefinePolicyParams):
     threads: int = param(1, "onnxruntime intra-op threads; 0 = onnxruntime's default", ge=0)
 
 
-_SESSIONS: dict[tuple, Any] = {}
-
-
-def _onnx_session(model: Path, threads: int) -> Any:
-    try:
-        import onnxruntime as ort
-    except ImportError:
-        raise MifkitError("the onnx refine stage needs onnxruntime, which is not installed: pip install onnxruntime",
-                          key="refine.use") from None
-    if not model.is_file():
-        raise MifkitError("ONNX model not found", file=model, key="refine.params.model")
-    st = model.stat()
-    key = (str(model.resolve()), st.st_mtime_ns, st.st_size, threads)
-    with _LOCK:
-        if key not in _SESSIONS:
-            options = ort.SessionOptions()
-            options.log_severity_level = 3
-            if threads:
-                options.intra_op_num_threads = threads
-            try:
-                _SESSIONS[key] = ort.InferenceSession(str(model), sess_options=options,
-                                                      providers=["CPUExecutionProvider"])
-            except Exception as err:  # onnxruntime raises its own exception types
-                first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-                raise MifkitError(f"not a loadable ONNX model: {first}", file=model) from None
-        return _SESSIONS[key]
 
 
 class OnnxRefine(RefineStage[OnnxRefineParams]):
@@ -162,7 +137,7 @@ class OnnxRefine(RefineStage[OnnxRefineParams]):
     def __init__(self, params: OnnxRefineParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
         self.path = Path(params.model)
-        self.session = _onnx_session(self.path, params.threads)
+        self.session = onnx_session(self.path, params.threads, kind="refine")
         inputs = self.session.get_inputs()
         if len(inputs) != 2 or len(self.session.get_outputs()) != 2:
             raise MifkitError(f"ONNX refine model {self.path.name}: expected 2 inputs (image, boxes) and 2 outputs "
