@@ -6,15 +6,19 @@ from __future__ import annotations
 import io
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from mifkit.errors import MifkitError
 from mifkit.io.atomic import atomic_write_bytes
 
 
-def write_checkpoint(path: str | Path, payload: dict) -> Path:
-    """`payload` (it carries its own `format` and `version`) saved with torch, atomically."""
+def write_checkpoint(path: str | Path, model: Any, *, fmt: str, version: int, **fields: Any) -> Path:
+    """`model`'s config and weights (CPU copies) with its `format`, `version` and the caller's
+    `fields` (training arguments, data, history...), saved with torch, atomically."""
     import torch
 
+    payload = {"format": fmt, "version": version, "model_config": model.config.as_dict(),
+               "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}, **fields}
     buf = io.BytesIO()
     torch.save(payload, buf)
     return atomic_write_bytes(path, buf.getvalue())

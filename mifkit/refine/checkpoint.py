@@ -25,17 +25,9 @@ PACKAGED_HEAD = "refine_head.pt"
 def save_checkpoint(path: str | Path, model: RefineHead, *, train_args: dict | None = None,
                     data: dict | None = None, history: list | None = None,
                     held_out_eval: dict | None = None) -> Path:
-    payload = {
-        "format": FORMAT,
-        "version": VERSION,
-        "model_config": model.config.as_dict(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "train_args": dict(train_args or {}),
-        "data": dict(data or {}),
-        "history": list(history or []),
-        "held_out_eval": dict(held_out_eval or {}),
-    }
-    return write_checkpoint(path, payload)
+    return write_checkpoint(path, model, fmt=FORMAT, version=VERSION, train_args=dict(train_args or {}),
+                            data=dict(data or {}), history=list(history or []),
+                            held_out_eval=dict(held_out_eval or {}))
 
 
 def packaged_head_path():

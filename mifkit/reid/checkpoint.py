@@ -28,20 +28,10 @@ PACKAGED_MIFNET = "mifnet_market.pt"
 def save_checkpoint(path: str | Path, model: MIFNet, *, train_args: dict | None = None, data: dict | None = None,
                     epoch: int | None = None, history: list | None = None, extra: dict | None = None,
                     optimizer_state: dict | None = None) -> Path:
-    payload = {
-        "format": FORMAT,
-        "version": VERSION,
-        "model_config": model.config.as_dict(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "train_args": dict(train_args or {}),
-        "data": dict(data or {}),
-        "epoch": epoch,
-        "history": list(history or []),
-        "extra": dict(extra or {}),
-    }
-    if optimizer_state is not None:
-        payload["optimizer_state"] = optimizer_state
-    return write_checkpoint(path, payload)
+    extras = {} if optimizer_state is None else {"optimizer_state": optimizer_state}
+    return write_checkpoint(path, model, fmt=FORMAT, version=VERSION, train_args=dict(train_args or {}),
+                            data=dict(data or {}), epoch=epoch, history=list(history or []),
+                            extra=dict(extra or {}), **extras)
 
 
 def packaged_mifnet_path():
