@@ -1,6 +1,6 @@
 """Speed of blocking + motion cost + assignment for the `none`, `iou` and `integral` blocking stages.
 
-    python benchmarks/blocking.py --data /work/shared/data [--layout both] [--repeats 9]
+    python benchmarks/blocking.py --data ../shared/data [--layout both] [--repeats 9]
 
 For N tracks and N detections, N in {10, 30, 100, 300, 1000, 3000}, on synthetic 1920x1080 frames
 built from MOT17 train gt (pedestrians with consider flag 1, the six 1920x1080 sequences), it

@@ -1,6 +1,6 @@
 """Compare mifkit's ECC camera motion with the shared GMC reference files on real MOT frames.
 
-    python benchmarks/ecc_vs_gmc.py --data /work/shared/data [--downscale 2] [--warp-mode euclidean]
+    python benchmarks/ecc_vs_gmc.py --data ../shared/data [--downscale 2] [--warp-mode euclidean]
 
 For every frame pair it prints how far ECC's warp is from the reference (GMC-MOT17-XX.txt, keypoint-based, see
 the data README), then the median/max per sequence and the time per `estimate` call (grayscale conversion +

@@ -1,6 +1,6 @@
 """Re-identification metrics: CMC rank-k and mean average precision.
 
-Protocol (the one of ``/work/shared/weights/README.md``): *all-vs-all across cameras*.  Every image is a query
+Protocol (the one of ``../shared/weights/README.md``): *all-vs-all across cameras*.  Every image is a query
 against every other image; gallery images of the query's own identity seen by the query's own camera are removed
 (they are trivial matches), as in the standard Market-1501 protocol.  Images of *other* identities from the same
 camera stay in the gallery as distractors.  A query whose identity has no image in another camera is skipped.

@@ -9,8 +9,8 @@ from pathlib import Path
 from mifkit.errors import MifkitError
 from mifkit.reid.data import SampleSet, load_market, load_mot_sequence, market_identities, split_identities
 
-#: Root of the shared data folder (override with ``MIFKIT_DATA``).
-DEFAULT_DATA_ROOT = os.environ.get("MIFKIT_DATA", "/work/shared/data")
+#: Root of the shared data folder: ``../shared/data`` beside the repository (override with ``MIFKIT_DATA``).
+DEFAULT_DATA_ROOT = os.environ.get("MIFKIT_DATA", str(Path(__file__).resolve().parents[3] / "shared" / "data"))
 #: Training sequences; ``@k`` keeps every k-th frame (the long TUD sequences are thinned by --mot-stride, the few
 #: MOT17 frames, the only real visibility labels, are all kept).
 DEFAULT_MOT_TRAIN = ("frames/TUD-Campus", "frames/TUD-Stadtmitte", "frames/MOT17-04-FRCNN@1", "frames/MOT17-05-FRCNN@1",

@@ -1,6 +1,6 @@
 # Table 1 of the paper: the motion models, each row differing from mi.yaml in motion.use only.
-#   mifkit ablate pipelines/ablations/table1.yaml --data /work/shared/data/MOT17/train \
-#       --camera-motion /work/shared/data/gmc/MOTChallenge --jobs 2 --out OUT
+#   mifkit ablate pipelines/ablations/table1.yaml --data ../shared/data/MOT17/train \
+#       --camera-motion ../shared/data/gmc/MOTChallenge --jobs 2 --out OUT
 name: table1
 description: Ablation of the motion model (paper Table 1)
 rows:
