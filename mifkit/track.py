@@ -148,7 +148,9 @@ def register(subparsers) -> None:
                    help="a parameter of the detector, e.g. model=yolox_s.onnx (repeatable)")
     p.add_argument("--pipeline", default=DEFAULT_PIPELINE, help="shipped pipeline name or YAML (default: mift)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a pipeline key")
-    p.add_argument("--score-scale", choices=("auto", "probability", "dpm", "rank", "anchors"),
+    from mifkit.scores import SCALES
+
+    p.add_argument("--score-scale", choices=SCALES,
                    help="how the detector's scores map onto the pipeline's thresholds (default: the pipeline's)")
     p.add_argument("--fps", type=float, help="frame rate, for sources that report none")
     p.add_argument("--max-frames", type=int, help="stop after this many frames (live sources)")

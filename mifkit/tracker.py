@@ -279,7 +279,7 @@ class Tracker:
 
         n_dets = len(dets)
         emb = None
-        t3 = clock()
+        t3 = t2
 
         if n_tracks and n_dets:
             cands = self._blocking.candidates(pred, dets, frame)
@@ -288,19 +288,17 @@ class Tracker:
             md = motion.distance(mstate, cands, dets) if len(cands) else np.zeros(0)
             t5 = clock()
             timers["motion"] += t5 - t4
-            ad = None
+            problem = AssociationInput(f, store.view(), pred, dets, cands, md, self._dof, None)
             if use_reid:
                 # ReID only where the association is ambiguous after motion gating (the stage says)
-                need = self._association.needs_appearance(AssociationInput(
-                    f, store.view(), pred, dets, cands, md, self._dof, None)) if len(cands) else None
+                need = self._association.needs_appearance(problem) if len(cands) else None
                 emb, spent = self._embed(frame, dets, need, None)
                 t5 += spent
                 if len(cands):
-                    ad = self._appearance_distance(astate, cands, emb, dets, frame)
+                    problem.appearance_distance = self._appearance_distance(astate, cands, emb, dets, frame)
             t6 = clock()
             timers["appearance"] += t6 - t5
-            matches = self._association.associate(AssociationInput(
-                f, store.view(), pred, dets, cands, md, self._dof, ad))
+            matches = self._association.associate(problem)
             t7 = clock()
             timers["association"] += t7 - t6
         else:
