@@ -235,13 +235,20 @@ class RefinePolicy:
     birth_iou: float  # an unmatched detection overlapping a kept refined box above this starts no track
     update_unmatched: bool  # a track no detection matched takes its refined box as its new position
     max_lost: int  # only confirmed tracks missed for at most this many frames are regressed
+    # the trust rule (a refined box failing it is dropped: the track keeps its motion prediction, as
+    # without refine) and the end rule; the defaults are the plain Tracktor reading
+    trust_score: float = 0.5  # a refined box is used only if its person score is at least this
+    # (the stage's param `trust_score` null: min_person_score)
+    min_refine_iou: float = 0.0  # ... and it overlaps the predicted box by at least this IoU
+    kill_frames: int = 1  # a track ends after this many consecutive regressions scored below min_person_score
 
 
 class RefineStage(Stage[P]):
     """Regress each track's predicted box onto the person in the new image and score it.
 
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
-    `max_lost`); the tracker reads them through `policy()`."""
+    `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`); the tracker reads
+    them through `policy()`."""
 
     kind = "refine"
     needs_images = True
@@ -253,7 +260,10 @@ class RefineStage(Stage[P]):
     def policy(self) -> RefinePolicy:
         p = self.params
         return RefinePolicy(float(p.min_person_score), float(p.birth_iou), bool(p.update_unmatched),  # type: ignore[attr-defined]
-                            int(p.max_lost))  # type: ignore[attr-defined]
+                            int(p.max_lost),  # type: ignore[attr-defined]
+                            float(p.min_person_score if getattr(p, "trust_score", None) is None  # type: ignore[attr-defined]
+                                  else p.trust_score),  # type: ignore[attr-defined]
+                            float(getattr(p, "min_refine_iou", 0.0)), int(getattr(p, "kill_frames", 1)))
 
 
 class BlockingStage(Stage[P]):

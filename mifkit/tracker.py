@@ -24,7 +24,7 @@ from typing import Callable, Iterable, Union, cast
 import numpy as np
 
 from mifkit.config import DetectionParams, Pipeline
-from mifkit.geometry import iou_matrix, nms
+from mifkit.geometry import iou_matrix, nms, pair_iou
 from mifkit.plugins import Registry
 from mifkit.scores import ScoreScale, make_score_scale
 from mifkit.stages import (
@@ -52,7 +52,7 @@ from mifkit.tracks import TrackStore
 TIMED = ("camera", "motion", "refine", "blocking", "reid", "appearance", "association", "lifecycle")
 ImageInput = Union[np.ndarray, Callable[[], np.ndarray], None]
 _EMPTY_IDX = np.zeros(0, dtype=np.intp)
-_min, _all, _any = np.minimum.reduce, np.logical_and.reduce, np.logical_or.reduce  # no Python wrappers per frame
+_min = np.minimum.reduce  # no Python wrapper per frame
 _SIDES = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # x1 y1 x2 y2 -> width, height
 
 
@@ -208,6 +208,8 @@ class Tracker:
         self._use_reid = self._reid.active
         self._refine = cast(RefineStage, s["refine"])
         self._refine_policy: RefinePolicy | None = self._refine.policy() if self._refine.active else None
+        # ids (sorted) of tracks whose last regressions scored below min_person_score, and how many in a row
+        self._low_ids, self._low_runs = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         self._use_det_boxes = self._lifecycle.output_boxes() == "detection"
         det = self.pipeline.detections
         self._filter = DetectionFilter(det, make_score_scale(self.score_scale_name, det.score_anchors))
@@ -452,6 +454,7 @@ class Tracker:
         view = self._store.view()
         rows = (self._lifecycle.confirmed(view, frame) & (view.time_since_update <= policy.max_lost + 1)).nonzero()[0]
         if not len(rows):
+            self._low_ids, self._low_runs = self._low_ids[:0], self._low_runs[:0]
             return pred, _EMPTY_IDX, _EMPTY_IDX
         boxes, person = self._refine.refine(frame, pred[rows])
         boxes, person = np.asarray(boxes, dtype=np.float64), np.asarray(person, dtype=np.float64)
@@ -462,10 +465,25 @@ class Tracker:
 
             raise MifkitError(f"refine stage '{self._refine.name}' returned boxes {boxes.shape} and scores "
                               f"{person.shape} for {n} tracks (expected finite ({n}, 4) and ({n},))", key="refine.use")
-        good = (person >= policy.min_person_score) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        # trusted: the box replaces the prediction; an untrusted box is dropped, the track keeps its
+        # motion prediction (mift's behaviour where the head is unsure)
+        good = (person >= policy.trust_score) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        if policy.min_refine_iou > 0.0:
+            good &= pair_iou(boxes, pred[rows]) >= policy.min_refine_iou
+        # the end rule: min_person_score missed in kill_frames consecutive regressions
+        low = person < policy.min_person_score
+        ids = view.ids[rows]
+        if policy.kill_frames > 1:
+            at = np.searchsorted(self._low_ids, ids).clip(max=max(len(self._low_ids) - 1, 0))
+            before = np.where(self._low_ids[at] == ids, self._low_runs[at], 0) if len(self._low_ids) else 0
+            runs = np.where(low, before + 1, 0)
+            # runs of tracks not regressed this frame are forgotten: "in a row" means regression after regression
+            order = np.argsort(ids[low], kind="stable")
+            self._low_ids, self._low_runs = ids[low][order], runs[low][order]
+            low &= runs >= policy.kill_frames
         pred = pred.copy()
         pred[rows[good]] = boxes[good]
-        return pred, rows[good], rows[~good]
+        return pred, rows[good], rows[low]
 
     def _report(self, frame: Frame, dets: Detections, raw: np.ndarray, input_rows: np.ndarray | None,
                 m_rows: np.ndarray, m_dets: np.ndarray, ended: np.ndarray = _EMPTY_IDX) -> Tracks:

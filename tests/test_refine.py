@@ -139,6 +139,7 @@ def test_shipped_head_improves_held_out_boxes():
 class ScriptedParams(RefinePolicyParams):
     score: float = param(0.9, "person score given to every track")
     shift: float = param(2.0, "x shift of every refined box")
+    schedule: list[float] | None = param(None, "person score of the i-th call (all tracks alike); null = score")
 
 
 class ScriptedRefine(RefineStage[ScriptedParams]):
@@ -151,7 +152,9 @@ class ScriptedRefine(RefineStage[ScriptedParams]):
 
     def refine(self, frame, track_boxes):
         ScriptedRefine.calls.append(track_boxes.copy())
-        return track_boxes + [self.params.shift, 0, self.params.shift, 0], np.full(len(track_boxes), self.params.score)
+        p = self.params
+        score = p.score if p.schedule is None else p.schedule[len(ScriptedRefine.calls) - 1]
+        return track_boxes + [p.shift, 0, p.shift, 0], np.full(len(track_boxes), score)
 
 
 class _Plugin:
@@ -206,6 +209,44 @@ def test_a_detection_on_a_refined_track_starts_no_new_track():
     assert len(refined._store) == 1
     loose, _ = track(["refine.use=scripted_test", "refine.params.birth_iou=0.8"], frames)
     assert len(loose._store) == 2
+
+
+def test_untrusted_refined_box_falls_back_to_the_prediction():
+    """trust_score and min_refine_iou: a box failing either is dropped (no birth suppression, no carry)."""
+    dup = BOX + [8.0, 0, 8.0, 0]
+    frames = [BOX] * 3 + [np.vstack([BOX + [2.0, 0, 2.0, 0], dup])]
+    base = ["refine.use=scripted_test", "refine.params.score=0.6"]
+    assert len(track(base, frames)[0]._store) == 1  # trust_score null = min_person_score 0.5: trusted
+    assert len(track(base + ["refine.params.trust_score=0.8"], frames)[0]._store) == 2
+    # the +2 px shift of a 40 px wide box: IoU(refined, predicted) = 38 / 42 = 0.905
+    assert len(track(base + ["refine.params.min_refine_iou=0.85"], frames)[0]._store) == 1
+    assert len(track(base + ["refine.params.min_refine_iou=0.95"], frames)[0]._store) == 2
+    missed = [BOX] * 3 + [np.zeros((0, 4))] * 3
+    _, carried = track(["refine.use=scripted_test", "refine.params.trust_score=0.95"], missed)
+    assert [len(t) for t in carried] == [0, 0, 1, 0, 0, 0]  # 0.9 < 0.95: not carried
+    # a low score that is not trusted still ends the track (trust and end rules are separate)
+    low, _ = track(["refine.use=scripted_test", "refine.params.score=0.1"], missed[:4])
+    assert len(low._store) == 0
+
+
+def test_kill_frames_ends_a_track_after_consecutive_low_scores():
+    low = ["refine.use=scripted_test", "refine.params.score=0.1", "refine.params.update_unmatched=false"]
+    missed = [BOX] * 3 + [np.zeros((0, 4))] * 3
+    assert len(track(low, missed[:4])[0]._store) == 0  # kill_frames 1: the first low unmatched regression
+    assert len(track(low + ["refine.params.kill_frames=3"], missed[:4])[0]._store) == 1
+    # regressed while lost (max_lost 2): low in frames 4, 5, 6 -> ended in frame 6, not before
+    slow = low + ["refine.params.kill_frames=3", "refine.params.max_lost=2"]
+    assert len(track(slow, missed[:5])[0]._store) == 1
+    assert len(track(slow, missed)[0]._store) == 0
+    # matched frames count towards the run (the detection keeps the track alive, not the count)
+    seen = [BOX] * 5 + [np.zeros((0, 4))]
+    assert len(track(low + ["refine.params.kill_frames=3"], seen)[0]._store) == 0  # runs 1, 2 matched, 3 not
+    assert len(track(low + ["refine.params.kill_frames=4"], seen)[0]._store) == 1
+    # a high score breaks the run: scores 0.1, 0.9, 0.1, 0.9 never give two low ones in a row
+    lost = [BOX] * 3 + [np.zeros((0, 4))] * 4
+    alternate = low + ["refine.params.kill_frames=2", "refine.params.max_lost=3"]
+    assert len(track(alternate + ["refine.params.schedule=[0.1,0.9,0.1,0.9]"], lost)[0]._store) == 1
+    assert len(track(alternate + ["refine.params.schedule=[0.9,0.1,0.1,0.9]"], lost[:6])[0]._store) == 0
 
 
 def test_refine_none_is_the_default_and_listed_last():

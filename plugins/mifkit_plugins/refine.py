@@ -5,9 +5,10 @@ trained here (`mifkit refine train`), checkpoint `mifkit/weights/refine_head.pt`
 says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a proposal input
 (image + boxes in, refined boxes + person scores out; docs/stages.md gives the contract).
 
-The four policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`) are
-read by the tracker, not the stage: what to do with a low score or a refined box is the frame
-loop's business (mifkit/tracker.py, docs/paper.md).
+The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
+rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`) are read by the tracker, not
+the stage: what to do with a low score or a refined box is the frame loop's business
+(mifkit/tracker.py, docs/paper.md).
 """
 
 from __future__ import annotations
@@ -51,6 +52,15 @@ class RefinePolicyParams:
                                          "is the new position); false: refined boxes only steer association")
     max_lost: int = param(0, "regress only confirmed tracks missed for at most this many frames before this one "
                              "(0: tracked in the previous frame, by a detection or by regression)", ge=0)
+    trust_score: float | None = param(None, "a refined box replaces the motion prediction only if its person score "
+                                            "is at least this (else the track keeps its prediction, as without "
+                                            "refine, and suppresses no birth); null = min_person_score",
+                                      ge=0.0, le=1.0)
+    min_refine_iou: float = param(0.0, "... and only if it overlaps the predicted box by at least this IoU (a "
+                                       "large regression delta is more often a jump onto another person)",
+                                  ge=0.0, le=1.0)
+    kill_frames: int = param(1, "a track ends after this many consecutive regressions scored below "
+                                "min_person_score, the last one matched by no detection (1: Tracktor's rule)", ge=1)
 
 
 @dataclass(frozen=True)
