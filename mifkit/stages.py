@@ -90,6 +90,9 @@ class TrackView:
     age: np.ndarray  # (T,) int64 frames since birth
     time_since_update: np.ndarray  # (T,) int64 frames since the last match (0 = matched this frame)
     start_frame: np.ndarray  # (T,) int64
+    # the appearance stage's columns (read only; None without appearance), for an association stage
+    # that judges how far a track's feature history can be trusted
+    appearance: TrackColumns | None = None
 
     def __len__(self) -> int:
         return self.ids.shape[0]

@@ -24,7 +24,8 @@ class TrackStore:
 
     def view(self) -> TrackView:
         c = self.core
-        return TrackView(c["ids"], c["hits"], c["age"], c["time_since_update"], c["start_frame"])
+        return TrackView(c["ids"], c["hits"], c["age"], c["time_since_update"], c["start_frame"],
+                         self.columns.get("appearance") or None)
 
     def add(self, count: int, frame: int, stage_columns: dict[str, TrackColumns]) -> None:
         """Append `count` new tracks; `stage_columns[ns]` holds each namespace's new rows."""

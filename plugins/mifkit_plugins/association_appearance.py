@@ -29,7 +29,9 @@ from mifkit.association_rounds import chi2_gate, close_rivals, low_score_round
 from mifkit.geometry import pair_iou
 from mifkit.params import param
 from mifkit.plugins import hookimpl
-from mifkit.stages import AssociationInput, AssociationStage, Matches
+from mifkit.stages import AssociationInput, AssociationStage, Matches, SequenceInfo
+
+from . import appearance_trust as trust_lib
 
 _EMPTY = np.zeros(0, dtype=np.intp)
 
@@ -54,6 +56,23 @@ class MiftParams:
         None, "ReID only where it decides: a high-score detection whose candidates among the tracks of the "
               "previous frame are one, or a best ahead of the second (and of its track's second) by more than "
               "this d_m, is matched by motion alone and not embedded. null: embed every detection", ge=0.0)
+    # Appearance that fails safe (an extension, docs/paper.md): each set signal gives a factor in
+    # [0, 1]; their product r scales the pair's appearance weight to (1 - w) r and loosens its
+    # appearance gate towards no gate, so r = 0 is the motion-only pair of mift_mi.yaml.
+    # All null (the default): Eq. 13 as in the paper, byte-identical to the stage without them.
+    trust_min_height: float | None = param(
+        None, "appearance trust: a detection crop at most this tall (pixels) gets no appearance term, "
+              "full weight from twice this height. null: off", gt=0.0)
+    trust_min_visibility: float | None = param(
+        None, "appearance trust: visible fraction of the crop (1 - largest share covered by another "
+              "detection or another recent track's predicted box) at which the appearance term is 0; full "
+              "from halfway to 1. null: off", ge=0.0, lt=1.0)
+    trust_full_margin: float | None = param(
+        None, "appearance trust: second-best minus best appearance distance among a detection's (and "
+              "a track's) candidates giving full weight; a tie gives 0. null: off", gt=0.0)
+    trust_max_spread: float | None = param(
+        None, "appearance trust: track history spread (1 - norm of the mean unit feature) at which the "
+              "appearance term is 0; full weight up to half this. null: off", gt=0.0, le=1.0)
 
 
 class MiftAssociation(AssociationStage[MiftParams]):
@@ -61,6 +80,39 @@ class MiftAssociation(AssociationStage[MiftParams]):
 
     name = "mift"
     Params = MiftParams
+
+    def __init__(self, params: MiftParams, sequence: SequenceInfo) -> None:
+        super().__init__(params, sequence)
+        self._trusts_by_pair = any(v is not None for v in (
+            params.trust_min_height, params.trust_min_visibility, params.trust_full_margin, params.trust_max_spread))
+
+    def trust(self, problem: AssociationInput, eligible: np.ndarray) -> np.ndarray:
+        """(P,) r in [0, 1]: how far each pair's appearance distance can be trusted (the product of
+        the set `trust_*` factors, mifkit_plugins.appearance_trust). `eligible`: pairs motion allows
+        whose distance is known, the ones the appearance margin is taken over."""
+        p = self.params
+        c = problem.candidates
+        t_idx, d_idx = c.track_idx, c.det_idx
+        trust = np.ones(len(c))
+        boxes = problem.detections.boxes
+        if p.trust_min_height is not None:
+            trust *= trust_lib.height_factor(boxes[:, 3] - boxes[:, 1], p.trust_min_height)[d_idx]
+        if p.trust_min_visibility is not None:
+            recent = problem.tracks.time_since_update <= 1
+            vis = trust_lib.pair_visibility(boxes, problem.track_boxes, recent, t_idx, d_idx)
+            trust *= trust_lib.visibility_factor(vis, p.trust_min_visibility)
+        if p.trust_full_margin is not None:
+            d_a = problem.appearance_distance
+            assert d_a is not None
+            margin = np.minimum(trust_lib.group_margin(d_idx, d_a, eligible),
+                                trust_lib.group_margin(t_idx, d_a, eligible))
+            trust *= trust_lib.margin_factor(margin, p.trust_full_margin)
+        if p.trust_max_spread is not None and problem.tracks.appearance is not None:
+            rows, inv = np.unique(t_idx, return_inverse=True)
+            spread = trust_lib.history_spread(problem.tracks.appearance, rows)
+            if spread is not None:
+                trust *= trust_lib.spread_factor(spread, p.trust_max_spread)[inv]
+        return trust
 
     def weights(self, problem: AssociationInput) -> np.ndarray:
         """(P,) motion weight w of each candidate pair."""
@@ -117,7 +169,17 @@ class MiftAssociation(AssociationStage[MiftParams]):
             return Matches(_EMPTY, _EMPTY)
         t_idx, d_idx = c.track_idx, c.det_idx
         iou, d_m, tracked, high_det, pair_high, allowed = self._motion_terms(problem)
-        if problem.appearance_distance is not None:
+        if problem.appearance_distance is not None and self._trusts_by_pair:
+            d_a = problem.appearance_distance
+            known = ~np.isnan(d_a)
+            trust = self.trust(problem, allowed & known)
+            a = (1.0 - self.weights(problem)) * trust  # weight of the appearance term
+            d_a0 = np.where(known, d_a, 0.0)
+            cost = np.where(known, (1.0 - a) * d_m + a * d_a0, d_m)
+            # the gate loosens with the trust: p.appearance_gate at r = 1, no gate (2) at r = 0
+            gate = p.appearance_gate + (1.0 - trust) * (2.0 - p.appearance_gate)
+            allowed &= ~known | (d_a0 <= gate)
+        elif problem.appearance_distance is not None:
             d_a = problem.appearance_distance
             w = self.weights(problem)
             known = ~np.isnan(d_a)
