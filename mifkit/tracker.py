@@ -256,12 +256,13 @@ class Tracker:
         use_reid = self._use_reid
         n_tracks = len(store)
 
-        t0 = clock()
-        if self.uses_camera_motion:
-            frame.camera_warp = self.last_camera_warp = \
-                camera_warp if camera_warp is not None else self._estimate_warp(frame, dets)
         t1 = clock()
-        timers["camera"] += t1 - t0
+        if self.uses_camera_motion:
+            if camera_warp is None:  # estimated: the only camera work worth a timer
+                camera_warp = self._estimate_warp(frame, dets)
+                t0, t1 = t1, clock()
+                timers["camera"] += t1 - t0
+            frame.camera_warp = self.last_camera_warp = camera_warp
         if n_tracks:
             motion.predict(mstate, frame)
             store.core["age"] += 1
@@ -326,8 +327,8 @@ class Tracker:
         timers["motion"] += t8 - t7
         if emb is not None and len(m_rows):
             appearance.update(astate, m_rows, emb, m_dets, dets, frame)
-        t9 = clock()
-        timers["appearance"] += t9 - t8
+            t9 = clock()
+            timers["appearance"] += t9 - t8
 
         if n_dets:  # births
             unmatched = np.ones(n_dets, dtype=bool)
@@ -346,7 +347,7 @@ class Tracker:
                     emb, spent = self._embed(frame, dets, new, emb)  # a new track starts with a feature
                     t11 += spent
                     cols["appearance"] = appearance.init_state(emb, new, dets, frame)
-                timers["appearance"] += clock() - t11
+                    timers["appearance"] += clock() - t11
                 n_before = len(store)
                 store.add(len(new), f, cols)
                 m_rows = np.concatenate([m_rows, np.arange(n_before, len(store))])
@@ -354,9 +355,10 @@ class Tracker:
         t12 = clock()
 
         tracks = self._report(frame, dets, raw, input_rows, m_rows, m_dets, ended)
-        timers["lifecycle"] += clock() - t12
+        end = clock()
+        timers["lifecycle"] += end - t12
         self.timings.frames += 1
-        self.timings.loop_seconds += clock() - start
+        self.timings.loop_seconds += end - start
         return tracks
 
     def finish(self) -> np.ndarray:
@@ -497,7 +499,8 @@ class Tracker:
         rep_rows = lifecycle.report(view, frame).nonzero()[0]
         tracks = None
         if len(rep_rows):
-            det_of = np.full(len(store), -1, dtype=np.intp)
+            det_of = np.empty(len(store), dtype=np.intp)
+            det_of.fill(-1)
             det_of[m_rows] = m_dets
             if self._use_det_boxes:
                 rep_rows = rep_rows[det_of[rep_rows] >= 0]
@@ -510,33 +513,27 @@ class Tracker:
             block[:, 0] = f
             block[:, 1] = ids
             block[:, 2:6] = boxes
-            if len(rep_det) and _min(rep_det) >= 0:  # the usual case: every reported track was matched
+            if not len((rep_det < 0).nonzero()[0]):  # the usual case: every reported track was matched
                 block[:, 6] = raw[rep_det]
+                origin = rep_det if input_rows is None else input_rows[rep_det]
             else:
                 block[:, 6] = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
+                origin = rep_det if input_rows is None else np.where(rep_det >= 0, input_rows[rep_det], -1)
+            block.flags.writeable = False  # the caller gets views of it; `finish` concatenates copies
             self._rows.append(block)
-            confirmed = lifecycle.confirmed(view, frame)[rep_rows]
-            if _all(confirmed):
-                tracks = _tracks_of(f, block, ids, rep_det, input_rows)
-            elif _any(confirmed):
-                sel = confirmed.nonzero()[0]
-                tracks = _tracks_of(f, block[sel], ids[sel], rep_det[sel], input_rows)
+            confirmed = lifecycle.confirmed(view, frame)[rep_rows].nonzero()[0]
+            if len(confirmed) == len(rep_rows):
+                tracks = Tracks(f, ids, block[:, 2:6], block[:, 6], origin)
+            elif len(confirmed):
+                part = block[confirmed]  # a copy: read-only too, like every `Tracks` array from the tracker
+                part.flags.writeable = False
+                tracks = Tracks(f, ids[confirmed], part[:, 2:6], part[:, 6], origin[confirmed])
         keep = lifecycle.keep(view, frame)
         if len(ended):
             keep = keep.copy()
             keep[ended] = False
         store.keep(keep)
         return tracks if tracks is not None else _no_tracks(f)
-
-
-def _tracks_of(frame: int, block: np.ndarray, ids: np.ndarray, rep_det: np.ndarray,
-               input_rows: np.ndarray | None) -> Tracks:
-    """The caller's view of this frame's rows: read-only, so neither side can change the other's."""
-    origin = rep_det if input_rows is None else np.where(rep_det >= 0, input_rows[rep_det], -1)
-    boxes, scores = block[:, 2:6], block[:, 6]
-    boxes.setflags(write=False)  # views of the rows `finish` returns; ids and origin are fresh arrays
-    scores.setflags(write=False)
-    return Tracks(frame, ids, boxes, scores, origin)
 
 
 _NONE = (np.zeros(0, dtype=np.int64), np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=np.intp))
