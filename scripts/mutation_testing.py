@@ -102,13 +102,15 @@ def parse_results(text: str) -> dict[str, str]:
 
 
 def run_module(name: str, work: Path, out: Path, max_children: int,
-               deselect: list[str] | tuple[str, ...] = ()) -> dict[str, str]:
+               deselect: list[str] | tuple[str, ...] = (), examples: int = 0) -> dict[str, str]:
     files, tests = MODULES[name]
     tests = [*tests, KILLS.format(name)]  # configure() drops the files that do not exist
     copy = work / name
     copy_tree(copy)
     configure(copy, files, tests, deselect)
     env = dict(os.environ, PYTHONPATH=str(copy / "mutants"))
+    if examples:  # hypothesis properties with this many fixed examples (tests/test_blocking.py reads it)
+        env["MIFKIT_HYPOTHESIS_EXAMPLES"] = str(examples)
     mutmut = [sys.executable, "-m", "mutmut"]
     log = out / f"mutmut-{name}.log"
     with log.open("w") as handle:
@@ -138,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", action="store_true", help="keep the copies (to inspect mutants)")
     parser.add_argument("--deselect", action="append", default=[], metavar="NODEID",
                         help="leave out a test that fails on the unmutated tree (repeatable)")
+    parser.add_argument("--examples", type=int, default=0, metavar="N",
+                        help="run hypothesis properties with N derandomised examples per mutant (0: as the suite)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -149,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for name in args.modules or list(MODULES):
             start = time.time()
-            results = run_module(name, work, out, args.max_children, args.deselect)
+            results = run_module(name, work, out, args.max_children, args.deselect, args.examples)
             counts = {s: sum(1 for v in results.values() if v == s) for s in STATUSES}
             total = len(results)
             rate = 100.0 * counts["killed"] / total if total else 0.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 
 import numpy as np
 import pytest
@@ -149,7 +150,11 @@ margins = st.sampled_from([0.0, 0.25, 1.0, 2.5])
 margins_px = st.sampled_from([0.0, 1.0, 60.0])
 grids = st.sampled_from([(16, 8), (1, 1), (3, 7), (32, 16)])  # 32 x 16 = 512 cells: the uint16 path
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# scripts/mutation_testing.py sets MIFKIT_HYPOTHESIS_EXAMPLES: each of ~600 mutants then runs the
+# properties with that many fixed (derandomised) examples instead of 150 random ones (docs/testing.md).
+_EXAMPLES = os.environ.get("MIFKIT_HYPOTHESIS_EXAMPLES")
+SETTINGS = settings(max_examples=int(_EXAMPLES) if _EXAMPLES else 150, derandomize=bool(_EXAMPLES), deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
 
 
 # ------------------------------------------------------------------------------------ properties
@@ -268,7 +273,8 @@ def test_integral_image_values_by_hand():
     assert integral[1:, 1:, 1].tolist() == [[0, 1], [0, 2]]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=min(60, int(_EXAMPLES)) if _EXAMPLES else 60, derandomize=bool(_EXAMPLES),
+          deadline=None)
 @given(st.integers(1, 6), st.integers(1, 6), st.lists(st.tuples(st.integers(0, 5), st.integers(0, 5),
                                                                    st.integers(0, 5), st.integers(0, 5)),
                                                          min_size=1, max_size=6))
