@@ -162,12 +162,12 @@ def test_trust_scales_the_appearance_weight_of_the_cost():
 
 def test_the_gate_loosens_with_the_trust():
     # tracked track (w = 1): appearance only gates. d_a 0.6 with gate 0.25: refused at full trust;
-    # at half trust the gate is 0.25 + 0.5 * 1.75 = 1.125
+    # at half trust (60 px, floor 40) the gate is 0.25 / 0.5 = 0.5
     box = [100, 100, 120, 160]
-    prob = problem([box], [box], tsu=[1], appearance=[[0.6]])
+    prob = problem([box], [box], tsu=[1], appearance=[[0.45]])
     assert matches(stage(trust_min_height=10.0), prob) == []
     assert matches(stage(trust_min_height=40.0), prob) == [(0, 0)]
-    prob = problem([box], [box], tsu=[1], appearance=[[1.2]])
+    prob = problem([box], [box], tsu=[1], appearance=[[0.55]])
     assert matches(stage(trust_min_height=40.0), prob) == []
 
 

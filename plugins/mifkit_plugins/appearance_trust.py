@@ -5,8 +5,8 @@ Eq. 13 weighs appearance by time alone (1 - w, w = miss_rate ** time_gap). A ReI
 little when the crop is a few pixels tall, when another person covers part of it, when the track's
 own feature history is spread over several looks (it may already hold someone else), or when two
 candidates are about equally close in appearance. Each of these signals gives a factor in [0, 1];
-their product r scales the appearance weight to (1 - w) r, and loosens the appearance gate the same
-way. r = 0 leaves exactly the motion-only pair of `mift_mi.yaml`: no appearance term, no gate.
+their product r scales the appearance weight to (1 - w) r and widens the appearance gate to
+appearance_gate / r. r = 0 leaves exactly the motion-only pair of `mift_mi.yaml`: no appearance term, no gate.
 
 Every function works on whole arrays of pairs, detections or tracks (no loop over objects).
 """

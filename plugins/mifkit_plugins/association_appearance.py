@@ -57,8 +57,8 @@ class MiftParams:
               "previous frame are one, or a best ahead of the second (and of its track's second) by more than "
               "this d_m, is matched by motion alone and not embedded. null: embed every detection", ge=0.0)
     # Appearance that fails safe (an extension, docs/paper.md): each set signal gives a factor in
-    # [0, 1]; their product r scales the pair's appearance weight to (1 - w) r and loosens its
-    # appearance gate towards no gate, so r = 0 is the motion-only pair of mift_mi.yaml.
+    # [0, 1]; their product r scales the pair's appearance weight to (1 - w) r and widens its
+    # appearance gate to appearance_gate / r, so r = 0 is the motion-only pair of mift_mi.yaml.
     # All null (the default): Eq. 13 as in the paper, byte-identical to the stage without them.
     trust_min_height: float | None = param(
         None, "appearance trust: a detection crop at most this tall (pixels) gets no appearance term, "
@@ -176,9 +176,8 @@ class MiftAssociation(AssociationStage[MiftParams]):
             a = (1.0 - self.weights(problem)) * trust  # weight of the appearance term
             d_a0 = np.where(known, d_a, 0.0)
             cost = np.where(known, (1.0 - a) * d_m + a * d_a0, d_m)
-            # the gate loosens with the trust: p.appearance_gate at r = 1, no gate (2) at r = 0
-            gate = p.appearance_gate + (1.0 - trust) * (2.0 - p.appearance_gate)
-            allowed &= ~known | (d_a0 <= gate)
+            # the gate loosens with the trust: appearance_gate / r (r = 1: the gate, r = 0: none)
+            allowed &= ~known | (d_a0 * trust <= p.appearance_gate)
         elif problem.appearance_distance is not None:
             d_a = problem.appearance_distance
             w = self.weights(problem)
