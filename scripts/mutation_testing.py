@@ -44,8 +44,8 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
            ["tests/test_io.py", "tests/test_atomic.py", "tests/test_boundaries.py", "tests/test_detection_formats.py",
             "tests/test_hostile_inputs.py"]),
 }
-# Tests written against a module's surviving mutants (tests/test_mutation_kills_<module>.py) judge it too.
-KILLS = "tests/test_mutation_kills_{}.py"
+# Tests written against a module's surviving mutants (tests/test_mutation_kills_<module>[_<part>].py) judge it too.
+KILLS = "tests/test_mutation_kills_{}*.py"
 STATUSES = ("killed", "survived", "no tests", "timeout", "suspicious", "skipped", "segfault")
 
 
@@ -104,7 +104,7 @@ def parse_results(text: str) -> dict[str, str]:
 def run_module(name: str, work: Path, out: Path, max_children: int,
                deselect: list[str] | tuple[str, ...] = (), examples: int = 0) -> dict[str, str]:
     files, tests = MODULES[name]
-    tests = [*tests, KILLS.format(name)]  # configure() drops the files that do not exist
+    tests = [*tests, *sorted(p.relative_to(ROOT).as_posix() for p in ROOT.glob(KILLS.format(name)))]
     copy = work / name
     copy_tree(copy)
     configure(copy, files, tests, deselect)
