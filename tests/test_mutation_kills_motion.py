@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mifkit.stages import SequenceInfo
+from mifkit.stages import Frame, SequenceInfo
 from mifkit_plugins.motion.boxes import EgoMotion, EgoParams
 
 SEQ = SequenceInfo("SYN-01", 30.0, 10, 640, 480, image_dir=None)
@@ -76,3 +76,31 @@ def test_estimates_and_failures_are_counted_per_call():
     # corners found but not followed (the second image is flat): the tracking check fails
     assert ego.fundamental(g1, flat) is None and ego.fundamental(g1, flat) is None
     assert (ego.estimates, ego.failures) == (6, 4)
+
+
+def test_predict_moves_boxes_by_the_fundamental_matrix_of_consecutive_frames():
+    g1, g2, _, _ = two_views()
+    images = {1: cv2.cvtColor(g1, cv2.COLOR_GRAY2BGR), 2: cv2.cvtColor(g2, cv2.COLOR_GRAY2BGR),
+              4: cv2.cvtColor(g1, cv2.COLOR_GRAY2BGR)}
+    frames = {i: Frame(i, SEQ, images.__getitem__) for i in images}
+    boxes = np.array([[100.0, 120.0, 140.0, 220.0], [400.0, 200.0, 430.0, 280.0]])
+    ego = EgoMotion(EgoParams(), SEQ)
+    state = ego.init_state(boxes, frames[1])
+    ego.predict(state, frames[2])
+    reference = EgoMotion(EgoParams(), SEQ)  # the same estimate made by hand on the working images
+    small = [cv2.resize(g, (320, 240), interpolation=cv2.INTER_AREA) for g in (g1, g2)]
+    F = reference.fundamental(*small)
+    assert F is not None
+    expected = reference.solve_boxes(boxes, F)
+    np.testing.assert_array_equal(state["box"], expected)
+    assert np.abs(expected - boxes).max() > 0.5  # the camera moved: so do the boxes
+    assert ego.stats() == {"fundamental_estimates": 1, "fundamental_failures": 0}
+    # frame 3 was not seen: no previous image for frame 4, nothing estimated, boxes stay
+    before = state["box"].copy()
+    ego.predict(state, frames[4])
+    np.testing.assert_array_equal(state["box"], before)
+    assert ego.stats()["fundamental_estimates"] == 1
+    # no tracks: nothing to move, nothing estimated
+    empty = {"box": np.zeros((0, 4))}
+    ego.predict(empty, Frame(5, SEQ, lambda i: images[4]))
+    assert ego.stats()["fundamental_estimates"] == 1 and empty["box"].shape == (0, 4)
