@@ -13,11 +13,21 @@
   the full batch size, the paper's literal fixed-batch behaviour (same features, constant per-batch latency).
 * ``features`` is (N, 512) float32; ``visibility`` is (N,) float32 in [0, 1] for the paper model and ``None`` for
   OSNet.  ``num_threads`` calls ``torch.set_num_threads`` (a process-wide torch setting).
+* ``backend="onnxruntime"`` runs the same loaded model through onnxruntime instead of torch: the model is exported
+  to ONNX in memory (nothing is written to disk) and one CPU session runs it with ``ort_threads`` intra-op threads.
+  On this project's 2-core CPU OSNet x0.25 costs about 10 ms per crop there against 15-25 ms in eager torch.  Its
+  features agree with torch's to about 1e-6 (cosine >= 1 - 1e-5) but are not bit-identical, so the backend is part
+  of what a result depends on.  onnxruntime's features do not depend on the batch a crop is in nor on the thread
+  count (checked bit for bit in the tests), so skipping crops never changes the ones computed.
 """
 
 from __future__ import annotations
 
+import inspect
+import io
+import warnings
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -25,7 +35,58 @@ import torch
 from torch.nn import functional as F
 
 from mifkit.errors import MifkitError
-from mifkit.reid.data import to_model_input
+from mifkit.reid.data import IMAGENET_MEAN, IMAGENET_STD, to_model_input
+
+BACKENDS = ("torch", "onnxruntime")
+ORT_INSTALL = "pip install onnxruntime (or: pip install 'mifkit[onnx]')"
+# (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
+_SCALE = (1.0 / (255.0 * IMAGENET_STD.astype(np.float64))).astype(np.float32)
+_SHIFT = (-IMAGENET_MEAN.astype(np.float64) / IMAGENET_STD.astype(np.float64)).astype(np.float32)
+
+
+def to_model_array(batch_bgr: np.ndarray) -> np.ndarray:
+    """(N, H, W, 3) uint8 BGR -> (N, 3, H, W) float32 RGB, ImageNet-normalised: `to_model_input` without torch
+    (the same values bit for bit), for onnxruntime."""
+    n, h, w, _ = batch_bgr.shape
+    out = np.empty((n, 3, h, w), dtype=np.float32)
+    for c in range(3):  # RGB channel c comes from BGR channel 2 - c
+        np.multiply(batch_bgr[..., 2 - c], _SCALE[c], out=out[:, c], dtype=np.float32)
+        out[:, c] += _SHIFT[c]
+    return out
+
+
+def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool,
+                 threads: int | None) -> Any:
+    """An onnxruntime CPU session running `model` (eval mode), exported in memory: nothing touches the disk.
+
+    The batch axis is dynamic, so one session serves every batch size. `threads` (None: onnxruntime's
+    default, one per core) is the session's intra-op pool; spinning is off so that idle pool threads do not
+    burn a core other work (image decoding, other processes) could use."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise MifkitError(f"reid backend 'onnxruntime' needs onnxruntime, which is not installed: {ORT_INSTALL}",
+                          key="reid.params.backend") from None
+    h, w = (int(v) for v in input_size)
+    outputs = ["features", "visibility"] if has_visibility else ["features"]
+    kwargs: dict[str, Any] = {}
+    if "dynamo" in inspect.signature(torch.onnx.export).parameters:
+        kwargs["dynamo"] = False  # the TorchScript exporter: no onnxscript needed, about 1.5 s of CPU for OSNet
+    buffer = io.BytesIO()
+    model = model.cpu().eval()
+    with warnings.catch_warnings(), torch.inference_mode(False), torch.no_grad():
+        warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
+        torch.onnx.export(model, (torch.zeros((1, 3, h, w)),), buffer,  # type: ignore[arg-type]  # BytesIO works
+                          input_names=["crops"], output_names=outputs,
+                          dynamic_axes={name: {0: "n"} for name in ["crops", *outputs]},
+                          opset_version=17, do_constant_folding=True, **kwargs)
+    options = ort.SessionOptions()
+    options.log_severity_level = 3
+    options.intra_op_num_threads = int(threads) if threads else 0
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(buffer.getvalue(), sess_options=options, providers=["CPUExecutionProvider"])
 
 
 def _clip_boxes(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -45,9 +106,15 @@ class ReidExtractor:
     """Embeds person boxes with OSNet x0.25 (``"osnet"``) or the paper's model (``"mifnet"``)."""
 
     def __init__(self, model: str = "mifnet", weights: str | Path | None = None, *, device: str = "cpu",
-                 batch_size: int = 26, num_threads: int | None = None, pad_last: bool = False) -> None:
+                 batch_size: int = 26, num_threads: int | None = None, pad_last: bool = False,
+                 backend: str = "torch", ort_threads: int | None = None,
+                 input_size: tuple[int, int] | None = None) -> None:
         if batch_size < 1:
             raise MifkitError("batch size must be >= 1", key="batch_size")
+        if backend not in BACKENDS:
+            raise MifkitError(f"unknown reid backend {backend!r} (torch or onnxruntime)", key="backend")
+        if backend == "onnxruntime" and device != "cpu":
+            raise MifkitError("the onnxruntime backend runs on the CPU only (device: cpu)", key="device")
         if num_threads is not None:
             if num_threads < 1:
                 raise MifkitError("num_threads must be >= 1", key="num_threads")
@@ -72,9 +139,14 @@ class ReidExtractor:
             self.has_visibility = True
         else:
             raise MifkitError(f"unknown re-id model {model!r} (osnet or mifnet)", key="model")
+        if input_size is not None:  # another crop size than the model was trained with
+            self.input_size = (int(input_size[0]), int(input_size[1]))
         self.model.to(self.device).eval()
         self.feature_dim = 512
         self.last_valid = np.zeros(0, dtype=bool)
+        self.backend = backend
+        self.session = None if backend == "torch" else onnx_session(self.model, self.input_size,
+                                                                    self.has_visibility, ort_threads)
 
     @classmethod
     def from_model(cls, model: torch.nn.Module, input_size: tuple[int, int], has_visibility: bool, *,
@@ -90,6 +162,8 @@ class ReidExtractor:
         self.has_visibility = has_visibility
         self.feature_dim = 512
         self.last_valid = np.zeros(0, dtype=bool)
+        self.backend = "torch"
+        self.session = None
         return self
 
     # ------------------------------------------------------------------ core
@@ -102,10 +176,19 @@ class ReidExtractor:
             emb, vis = out, None
         return F.normalize(emb.float(), dim=1), vis
 
+    def _forward_onnx(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        out = self.session.run(None, {"crops": to_model_array(batch)})  # type: ignore[union-attr]
+        emb = out[0].astype(np.float32, copy=False)
+        # F.normalize's rule: divide by max(norm, 1e-12)
+        emb = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), np.float32(1e-12))
+        return emb, (out[1] if self.has_visibility else None)
+
     @torch.inference_mode()
     def embed_resized(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Embed crops already resized to the model input: (N, H, W, 3) uint8 BGR."""
         n = crops.shape[0]
+        if self.session is not None:
+            return self._embed_onnx(crops)
         feats = np.zeros((n, self.feature_dim), dtype=np.float32)
         vis = np.zeros(n, dtype=np.float32) if self.has_visibility else None
         bs = self.batch_size
@@ -119,6 +202,24 @@ class ReidExtractor:
             if vis is not None and v is not None:
                 vis[start:start + m] = v[:m].float().cpu().numpy()
         return feats, vis
+
+    def _embed_onnx(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        n, bs = crops.shape[0], self.batch_size
+        if n <= bs and not (self.pad_last and n < bs):
+            feats, vis = self._forward_onnx(crops)
+            return feats, (None if vis is None else vis.astype(np.float32, copy=False))
+        out_f = np.zeros((n, self.feature_dim), dtype=np.float32)
+        out_v = np.zeros(n, dtype=np.float32) if self.has_visibility else None
+        for start in range(0, n, bs):
+            chunk = crops[start:start + bs]
+            m = chunk.shape[0]
+            if self.pad_last and m < bs:
+                chunk = np.concatenate([chunk, np.zeros((bs - m,) + chunk.shape[1:], dtype=chunk.dtype)])
+            f, v = self._forward_onnx(chunk)
+            out_f[start:start + m] = f[:m]
+            if out_v is not None and v is not None:
+                out_v[start:start + m] = v[:m]
+        return out_f, out_v
 
     def resize(self, crops: list[np.ndarray]) -> np.ndarray:
         h, w = self.input_size

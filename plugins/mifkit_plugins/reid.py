@@ -3,7 +3,8 @@
 `osnet` embeds detections with the pretrained OSNet x0.25 (MSMT17) shipped in `mifkit/weights`,
 `mifnet` with the paper's occlusion-aware model (appearance + visibility branch), checkpoint
 `mifkit/weights/mifnet_market.pt` unless `weights` points elsewhere. Both go through
-`mifkit.reid.extract.ReidExtractor` (crop, resize, fixed-size batches of `batch_size`).
+`mifkit.reid.extract.ReidExtractor` (crop, resize, fixed-size batches of `batch_size`), run by torch or, with
+`backend: onnxruntime`, by an onnxruntime session of the same model exported in memory.
 
 A stage instance lives for one sequence, but loading a model is expensive, so the extractor is kept
 in a module-level cache keyed by (model, weights file, device, batch size): every sequence of a run
@@ -43,6 +44,11 @@ class ReIDParams:
     num_threads: int | None = param(None, "torch CPU threads (process-wide torch.set_num_threads); "
                                           "null = leave torch's setting alone", ge=1)
     device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
+    backend: Literal["torch", "onnxruntime"] = param(
+        "torch", "what runs the model: torch, or onnxruntime (CPU; the loaded model exported to ONNX in memory at "
+                 "start, 1.5-2x cheaper per crop; features equal torch's to ~1e-6, not bit for bit)")
+    ort_threads: int | None = param(None, "onnxruntime intra-op threads (backend onnxruntime only); null = one per "
+                                          "core", ge=1)
     input_size: tuple[int, int] | None = param(
         None, "crop size [height, width] fed to the model; null = the size it was trained with "
               "(OSNet 256x128, the paper model 128x64). Smaller is faster and less accurate")
@@ -53,18 +59,20 @@ _LOCK = threading.Lock()
 
 
 def get_extractor(model: str, weights: str | None, device: str, batch_size: int,
-                  input_size: tuple[int, int] | None = None):
+                  input_size: tuple[int, int] | None = None, backend: str = "torch",
+                  ort_threads: int | None = None):
     """The process-wide `ReidExtractor` for these settings (loaded on first use)."""
     resolved = str(Path(weights).expanduser().resolve()) if weights is not None else None
-    key = (model, resolved, device, int(batch_size), None if input_size is None else tuple(input_size))
+    size = None if input_size is None else (int(input_size[0]), int(input_size[1]))
+    key = (model, resolved, device, int(batch_size), size, backend, ort_threads if backend != "torch" else None)
     with _LOCK:
         ex = _CACHE.get(key)
         if ex is None:
             from mifkit.reid.extract import ReidExtractor
 
-            ex = ReidExtractor(model, resolved, device=device, batch_size=batch_size)
-            if input_size is not None:
-                ex.input_size = (int(input_size[0]), int(input_size[1]))
+            # the input size is fixed before an onnxruntime export, which bakes it into the graph
+            ex = ReidExtractor(model, resolved, device=device, batch_size=batch_size, backend=backend,
+                               ort_threads=ort_threads, input_size=size)
             _CACHE[key] = ex
     return ex
 
@@ -84,6 +92,17 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
         if params.input_size is not None and min(params.input_size) < 16:
             raise MifkitError(f"input_size must be at least 16 x 16 pixels, got {list(params.input_size)}",
                               key="input_size")
+        if params.backend == "onnxruntime" and params.device != "cpu":
+            raise MifkitError("backend onnxruntime runs on the CPU only: set device: cpu or backend: torch",
+                              key="backend")
+        if params.backend == "onnxruntime":
+            import importlib.util
+
+            if importlib.util.find_spec("onnxruntime") is None:
+                from mifkit.reid.extract import ORT_INSTALL
+
+                raise MifkitError(f"backend onnxruntime needs onnxruntime, which is not installed: {ORT_INSTALL}",
+                                  key="backend")
 
     def __init__(self, params: ReIDParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
@@ -92,7 +111,7 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
 
             torch.set_num_threads(int(params.num_threads))
         self.extractor = get_extractor(self.model, params.weights, params.device, params.batch_size,
-                                       params.input_size)
+                                       params.input_size, params.backend, params.ort_threads)
         self.crops = 0
         self.degenerate = 0
 

@@ -1,0 +1,123 @@
+"""The onnxruntime backend of the ReID extractor: the same model exported in memory, the same features as
+torch to float precision, and features that depend neither on the batch nor on the thread count."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from mifkit.config import resolve_pipeline
+from mifkit.errors import MifkitError
+from mifkit.plugins import build_registry
+from mifkit.reid.checkpoint import save_checkpoint
+from mifkit.reid.data import to_model_input
+from mifkit.reid.extract import ReidExtractor, to_model_array
+from mifkit.reid.mifnet import MIFNet, MIFNetConfig
+from mifkit_plugins.reid import OSNetReID, ReIDParams
+
+pytest.importorskip("onnxruntime")
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
+
+DATA = Path(__file__).parent / "data" / "reid"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def small_ckpt(tmp_path_factory):
+    torch.manual_seed(1)
+    m = MIFNet(MIFNetConfig(num_classes=3, widths=(8, 16, 16, 32), input_size=(64, 32), vis_channels=4,
+                            vis_hidden=8))
+    m.train()
+    m(torch.randn(6, 3, 64, 32))  # BatchNorm running statistics away from their initial values
+    return save_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", m.eval())
+
+
+def frame_and_boxes():
+    frame = cv2.imread(str(DATA / "frame_000001_half.jpg"))
+    boxes = np.loadtxt(DATA / "frame_boxes.txt", delimiter=",").reshape(-1, 4)
+    return frame, boxes
+
+
+def _cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return (a * b).sum(axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+
+
+def test_model_array_is_the_torch_input_bit_for_bit():
+    crops = np.random.default_rng(0).integers(0, 256, size=(3, 16, 8, 3), dtype=np.uint8)
+    assert np.array_equal(to_model_array(crops), to_model_input(crops).numpy())
+
+
+def test_mifnet_features_and_visibility_match_torch(small_ckpt):
+    frame, boxes = frame_and_boxes()
+    boxes = np.vstack([boxes, [[-30.0, -20.0, 40.0, 100.0], [5000.0, 0.0, 5100.0, 90.0]]])  # clipped, degenerate
+    ref = ReidExtractor("mifnet", small_ckpt)
+    ort = ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", ort_threads=1)
+    assert ort.session is not None and ref.session is None
+    f_ref, v_ref = ref.embed(frame, boxes)
+    f_ort, v_ort = ort.embed(frame, boxes)
+    valid = ort.last_valid
+    assert valid.tolist() == ref.last_valid.tolist() and not valid[-1]
+    assert f_ort.dtype == np.float32 and v_ort is not None and v_ort.dtype == np.float32
+    assert _cosine(f_ref[valid], f_ort[valid]).min() > 1 - 1e-5
+    np.testing.assert_allclose(np.linalg.norm(f_ort[valid], axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(v_ort, v_ref, atol=1e-5)
+    assert np.all(f_ort[~valid] == 0) and np.all(v_ort[~valid] == 0)
+
+
+def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt):
+    frame, boxes = frame_and_boxes()
+    boxes = np.vstack([boxes] * 5)  # 30 boxes: more than one batch of 26
+    a = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend="onnxruntime", ort_threads=1)
+    b = ReidExtractor("mifnet", small_ckpt, batch_size=1, backend="onnxruntime", ort_threads=2)
+    c = ReidExtractor("mifnet", small_ckpt, batch_size=26, pad_last=True, backend="onnxruntime", ort_threads=1)
+    fa, va = a.embed(frame, boxes)
+    for other in (b, c):
+        fo, vo = other.embed(frame, boxes)
+        assert np.array_equal(fa, fo) and np.array_equal(va, vo)  # bit for bit
+    # a crop embedded alone gives the same bits as in a batch: skipping crops changes no computed one
+    one, _ = a.embed(frame, boxes[3:4])
+    assert np.array_equal(one[0], fa[3])
+
+
+def test_osnet_stage_with_onnxruntime_matches_torch_stage():
+    from mifkit.io.mot import ImageLoader, read_detections, read_seqinfo
+    from mifkit.stages import Detections, Frame
+
+    campus = ROOT / "examples" / "data" / "TUD-Campus"
+    info = read_seqinfo(campus)
+    table = read_detections(campus / "det" / "det.txt", info)
+    sel = table.frames == 1
+    dets = Detections(table.boxes[sel], table.scores[sel])
+    frame = Frame(1, info, ImageLoader(info, prefetch=False))
+    torch_stage = OSNetReID(ReIDParams(num_threads=1), info)
+    ort_stage = OSNetReID(ReIDParams(num_threads=1, backend="onnxruntime", ort_threads=1), info)
+    assert ort_stage.extractor is not torch_stage.extractor and ort_stage.extractor.backend == "onnxruntime"
+    a, b = torch_stage.embed(frame, dets).features, ort_stage.embed(frame, dets).features
+    assert a.shape == b.shape == (len(dets), 512)
+    assert _cosine(a, b).min() > 1 - 1e-5
+    # the same settings share one session per process
+    assert OSNetReID(ReIDParams(num_threads=1, backend="onnxruntime", ort_threads=1), info).extractor \
+        is ort_stage.extractor
+
+
+def test_onnxruntime_backend_is_checked_when_the_pipeline_is_resolved(monkeypatch):
+    registry = build_registry()
+    with pytest.raises(MifkitError, match="CPU only"):
+        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry,
+                         ["reid.params.backend=onnxruntime", "reid.params.device=cuda"])
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a))
+    with pytest.raises(MifkitError, match="pip install onnxruntime"):
+        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, ["reid.params.backend=onnxruntime"])
+
+
+def test_unknown_backend_and_cuda_are_refused(small_ckpt):
+    with pytest.raises(MifkitError, match="backend"):
+        ReidExtractor("mifnet", small_ckpt, backend="tensorrt")
+    with pytest.raises(MifkitError, match="CPU only"):
+        ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", device="cuda")
