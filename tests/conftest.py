@@ -31,3 +31,59 @@ def torch_one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+
+@pytest.fixture(scope="session")
+def _reid_memo_store():
+    """The remembered ReID forward passes and weight fingerprints (by model) and the hit counts."""
+    import weakref
+
+    return weakref.WeakKeyDictionary(), weakref.WeakKeyDictionary(), {"hits": 0, "misses": 0}
+
+
+@pytest.fixture
+def reid_memo(_reid_memo_store, monkeypatch):
+    """ReID forward passes remembered across the session, keyed by the model's weights and the exact
+    input batch. The byte-identity and regression tests run one sequence through several pipelines,
+    and the Tracker and `mifkit run` over the same frames, so the same crops are embedded again and
+    again. A forward pass is a pure function of (weights, batch) - tests/test_reid_memo.py checks that
+    a remembered result equals a fresh one - so only repeated work is skipped; every test that asks
+    for a batch no test has embedded before runs the model."""
+    import hashlib
+
+    import torch
+
+    from mifkit.reid.extract import ReidExtractor
+
+    original = ReidExtractor._forward
+    by_model, fingerprints, counts = _reid_memo_store
+
+    def fingerprint(model: torch.nn.Module) -> bytes:
+        """sha1 of every weight and buffer, recomputed when a tensor is replaced or changed in place."""
+        tensors = list(model.state_dict().values())
+        state = tuple((t.data_ptr(), t._version) for t in tensors)
+        known = fingerprints.get(model)
+        if known is None or known[0] != state:
+            digest = hashlib.sha1()
+            for tensor in tensors:
+                digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+            known = fingerprints[model] = (state, digest.digest())
+        return known[1]
+
+    def forward(self, batch):
+        key = (fingerprint(self.model), str(self.device), batch.shape, batch.dtype.str,
+               hashlib.sha1(batch.tobytes()).digest())
+        memo = by_model.setdefault(self.model, {})
+        if key in memo:
+            counts["hits"] += 1
+            emb, vis = memo[key]
+            return emb.clone(), (None if vis is None else vis.clone())
+        counts["misses"] += 1
+        emb, vis = original(self, batch)
+        memo[key] = (emb.clone(), None if vis is None else vis.clone())
+        return emb, vis
+
+    monkeypatch.setattr(ReidExtractor, "_forward", forward)  # for this test only
+    counts["original"] = original
+    return counts

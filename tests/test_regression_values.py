@@ -35,7 +35,7 @@ def test_every_shipped_pipeline_has_recorded_values():
 
 
 @pytest.mark.parametrize("name", sorted(RECORDED))
-def test_output_matches_the_recorded_values(name, workdir):
+def test_output_matches_the_recorded_values(name, workdir, reid_memo):
     old = RECORDED[name]
     new = run_case(old, workdir, workdir / "out" / name.replace("/", "__"))
     for key in SCORE_KEYS:

@@ -1,0 +1,31 @@
+"""The tests' ReID memo (tests/conftest.py `reid_memo`) gives exactly what the model gives: the
+byte-identity and regression tests rely on it to skip repeated forward passes."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mifkit.reid.extract import ReidExtractor
+
+
+def test_reid_memo_is_exact(reid_memo, torch_one_thread):
+    extractor = ReidExtractor("osnet")  # its own model (load_osnet caches none): changed below
+    rng = np.random.default_rng(3)
+    crops = rng.integers(0, 256, size=(3, *extractor.input_size, 3), dtype=np.uint8)
+    hits, misses = reid_memo["hits"], reid_memo["misses"]
+    first, _ = extractor.embed_resized(crops)
+    again, _ = extractor.embed_resized(crops)
+    assert (reid_memo["hits"], reid_memo["misses"]) == (hits + 1, misses + 1)
+    with torch.inference_mode():
+        direct = reid_memo["original"](extractor, crops)[0].numpy()
+    np.testing.assert_array_equal(first, direct)  # remembered == computed now, bit for bit
+    np.testing.assert_array_equal(again, direct)
+    other = crops.copy()
+    other[0, 0, 0, 0] ^= 1  # one bit of one pixel: another batch, run again
+    changed, _ = extractor.embed_resized(other)
+    assert reid_memo["misses"] == misses + 2 and not np.array_equal(changed[0], first[0])
+    with torch.no_grad():  # weights changed in place: the remembered result is not used
+        next(extractor.model.parameters()).mul_(0.5)
+    halved, _ = extractor.embed_resized(crops)
+    assert reid_memo["misses"] == misses + 3 and not np.array_equal(halved, first)
