@@ -244,14 +244,15 @@ class RefinePolicy:
     # (the stage's param `trust_score` null: min_person_score)
     min_refine_iou: float = 0.0  # ... and it overlaps the predicted box by at least this IoU
     kill_frames: int = 1  # a track ends after this many consecutive regressions scored below min_person_score
+    box_weight: float = 1.0  # a trusted track's box = predicted + box_weight * (refined - predicted)
 
 
 class RefineStage(Stage[P]):
     """Regress each track's predicted box onto the person in the new image and score it.
 
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
-    `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`); the tracker reads
-    them through `policy()`."""
+    `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`); the
+    tracker reads them through `policy()`."""
 
     kind = "refine"
     needs_images = True
@@ -266,7 +267,8 @@ class RefineStage(Stage[P]):
                             int(p.max_lost),  # type: ignore[attr-defined]
                             float(p.min_person_score if getattr(p, "trust_score", None) is None  # type: ignore[attr-defined]
                                   else p.trust_score),  # type: ignore[attr-defined]
-                            float(getattr(p, "min_refine_iou", 0.0)), int(getattr(p, "kill_frames", 1)))
+                            float(getattr(p, "min_refine_iou", 0.0)), int(getattr(p, "kill_frames", 1)),
+                            float(getattr(p, "box_weight", 1.0)))
 
 
 class BlockingStage(Stage[P]):

@@ -484,6 +484,8 @@ class Tracker:
             self._low_ids, self._low_runs = ids[low][order], runs[low][order]
             low &= runs >= policy.kill_frames
         pred = pred.copy()
+        if policy.box_weight < 1.0:  # a step towards the refined box, not all the way (a loose head)
+            boxes = pred[rows] + policy.box_weight * (boxes - pred[rows])
         pred[rows[good]] = boxes[good]
         return pred, rows[good], rows[low]
 

@@ -229,6 +229,17 @@ def test_untrusted_refined_box_falls_back_to_the_prediction():
     assert len(low._store) == 0
 
 
+def test_box_weight_moves_a_track_part_of_the_way_to_its_refined_box():
+    missed = [BOX] * 3 + [np.zeros((0, 4))] * 3
+    _, full = track(["refine.use=scripted_test"], missed)
+    _, half = track(["refine.use=scripted_test", "refine.params.box_weight=0.5"], missed)
+    _, none = track(["refine.use=scripted_test", "refine.params.box_weight=0"], missed)
+    step = [t[5].boxes[0, 0] - t[3].boxes[0, 0] for t in (full, half, none)]
+    assert step[0] > step[1] > step[2] >= 0.0
+    # the measurements are 2 px and 1 px right of the prediction: the filter's response is linear in them
+    assert step[1] == pytest.approx(step[2] + (step[0] - step[2]) / 2, abs=1e-6)
+
+
 def test_kill_frames_ends_a_track_after_consecutive_low_scores():
     low = ["refine.use=scripted_test", "refine.params.score=0.1", "refine.params.update_unmatched=false"]
     missed = [BOX] * 3 + [np.zeros((0, 4))] * 3

@@ -6,9 +6,9 @@ says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a 
 (image + boxes in, refined boxes + person scores out; docs/stages.md gives the contract).
 
 The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
-rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`) are read by the tracker, not
-the stage: what to do with a low score or a refined box is the frame loop's business
-(mifkit/tracker.py, docs/paper.md).
+rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, and `box_weight`) are read by
+the tracker, not the stage: what to do with a low score or a refined box is the frame loop's
+business (mifkit/tracker.py, docs/paper.md).
 """
 
 from __future__ import annotations
@@ -61,6 +61,9 @@ class RefinePolicyParams:
                                   ge=0.0, le=1.0)
     kill_frames: int = param(1, "a track ends after this many consecutive regressions scored below "
                                 "min_person_score, the last one matched by no detection (1: Tracktor's rule)", ge=1)
+    box_weight: float = param(1.0, "a trusted track's box moves this fraction of the way from its prediction to "
+                                   "the refined box (1: all the way, Tracktor; less for a head whose boxes are loose)",
+                              ge=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
