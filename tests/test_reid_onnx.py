@@ -112,7 +112,7 @@ def test_onnxruntime_backend_is_checked_when_the_pipeline_is_resolved(monkeypatc
                          ["reid.params.backend=onnxruntime", "reid.params.device=cuda"])
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a))
-    with pytest.raises(MifkitError, match="pip install onnxruntime"):
+    with pytest.raises(MifkitError, match="needs onnxruntime, not installed: pip install onnx onnxruntime"):
         resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, ["reid.params.backend=onnxruntime"])
 
 

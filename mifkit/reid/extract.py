@@ -38,7 +38,7 @@ from mifkit.errors import MifkitError
 from mifkit.reid.data import IMAGENET_MEAN, IMAGENET_STD, to_model_input
 
 BACKENDS = ("torch", "onnxruntime")
-ORT_INSTALL = "pip install onnxruntime (or: pip install 'mifkit[onnx]')"
+ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
 # (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
 _SCALE = (1.0 / (255.0 * IMAGENET_STD.astype(np.float64))).astype(np.float32)
 _SHIFT = (-IMAGENET_MEAN.astype(np.float64) / IMAGENET_STD.astype(np.float64)).astype(np.float32)
@@ -63,9 +63,10 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     default, one per core) is the session's intra-op pool; spinning is off so that idle pool threads do not
     burn a core other work (image decoding, other processes) could use."""
     try:
+        import onnx  # noqa: F401  # torch's TorchScript exporter needs it
         import onnxruntime as ort
     except ImportError:
-        raise MifkitError(f"reid backend 'onnxruntime' needs onnxruntime, which is not installed: {ORT_INSTALL}",
+        raise MifkitError(f"reid backend 'onnxruntime' needs onnx and onnxruntime: {ORT_INSTALL}",
                           key="reid.params.backend") from None
     h, w = (int(v) for v in input_size)
     outputs = ["features", "visibility"] if has_visibility else ["features"]

@@ -45,8 +45,9 @@ class ReIDParams:
                                           "null = leave torch's setting alone", ge=1)
     device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
     backend: Literal["torch", "onnxruntime"] = param(
-        "torch", "what runs the model: torch, or onnxruntime (CPU; the loaded model exported to ONNX in memory at "
-                 "start, 1.5-2x cheaper per crop; features equal torch's to ~1e-6, not bit for bit)")
+        "onnxruntime", "what runs the model: onnxruntime (CPU; the loaded model exported to ONNX in memory at "
+                       "start, 1.5-2x cheaper per crop than torch here; features equal torch's to ~1e-6) or torch "
+                       "(also on cuda)")
     ort_threads: int | None = param(None, "onnxruntime intra-op threads (backend onnxruntime only); null = one per "
                                           "core", ge=1)
     input_size: tuple[int, int] | None = param(
@@ -98,11 +99,11 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
         if params.backend == "onnxruntime":
             import importlib.util
 
-            if importlib.util.find_spec("onnxruntime") is None:
-                from mifkit.reid.extract import ORT_INSTALL
-
-                raise MifkitError(f"backend onnxruntime needs onnxruntime, which is not installed: {ORT_INSTALL}",
-                                  key="backend")
+            # onnx too: torch's exporter builds the model through it
+            missing = [name for name in ("onnxruntime", "onnx") if importlib.util.find_spec(name) is None]
+            if missing:
+                raise MifkitError(f"backend onnxruntime needs {' and '.join(missing)}, not installed: "
+                                  "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')", key="backend")
 
     def __init__(self, params: ReIDParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
