@@ -52,7 +52,6 @@ from mifkit.tracks import TrackStore
 TIMED = ("camera", "motion", "refine", "blocking", "reid", "appearance", "association", "lifecycle")
 ImageInput = Union[np.ndarray, Callable[[], np.ndarray], None]
 _EMPTY_IDX = np.zeros(0, dtype=np.intp)
-_min = np.minimum.reduce  # no Python wrapper per frame
 _SIDES = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # x1 y1 x2 y2 -> width, height
 
 
@@ -144,13 +143,14 @@ def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
     if not len(s):
         return b, s
     # The common case in a few cheap calls: a finite sum of squares means every value is finite
-    # (and below 1e154), no negative width or height means ordered corners. The detailed checks
-    # run only to word the error.
-    if not (math.isfinite(np.vdot(b, b)) and math.isfinite(np.dot(s, s)) and _min(b @ _SIDES, axis=None) >= 0):
-        if not math.isfinite(np.vdot(b, b)):
-            raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
-        if not math.isfinite(np.dot(s, s)):
-            raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
+    # (and below 1e154), no negative width or height means ordered corners (argmin, not min: a
+    # ufunc reduction costs 4x more on a frame's few boxes). The detailed checks word the error.
+    if not math.isfinite(np.vdot(b, b)):
+        raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
+    if not math.isfinite(np.dot(s, s)):
+        raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
+    sides = (b @ _SIDES).ravel()
+    if sides[sides.argmin()] < 0:
         raise ValueError("boxes_xyxy: x2 < x1 or y2 < y1 (expected x1, y1, x2, y2, not x, y, w, h)")
     return b, s
 
@@ -515,7 +515,7 @@ class Tracker:
             block[:, 0] = f
             block[:, 1] = ids
             block[:, 2:6] = boxes
-            if not len((rep_det < 0).nonzero()[0]):  # the usual case: every reported track was matched
+            if rep_det[rep_det.argmin()] >= 0:  # the usual case: every reported track was matched
                 block[:, 6] = raw[rep_det]
                 origin = rep_det if input_rows is None else input_rows[rep_det]
             else:
