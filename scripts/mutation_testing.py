@@ -101,6 +101,30 @@ def parse_results(text: str) -> dict[str, str]:
     return out
 
 
+# One process prints every survivor's diff (mutmut's own diff code); `mutmut show` per mutant costs
+# a second or more of start-up each, minutes for a module with a few hundred survivors.
+_DIFFS = """
+import sys
+from mutmut.mutation.diff_apply import find_mutant, get_diff_for_mutant
+for line in sys.stdin.read().splitlines():
+    name, status = line.split(" ", 1)
+    print(f"# {name}: {status}")
+    print(get_diff_for_mutant(name, path=find_mutant(name).path))
+"""
+
+
+def survivor_diffs(survivors: list[str], results: dict[str, str], copy: Path, env: dict[str, str]) -> list[str]:
+    """`# name: status` and the diff of each survivor; falls back to `mutmut show` per mutant where
+    mutmut's internals moved (they are not a public API)."""
+    listing = "".join(f"{m} {results[m]}\n" for m in survivors)
+    done = subprocess.run([sys.executable, "-c", _DIFFS], cwd=copy, env=env, input=listing, capture_output=True,
+                          text=True, check=False)
+    if done.returncode == 0:
+        return [done.stdout]
+    return [subprocess.run([sys.executable, "-m", "mutmut", "show", m], cwd=copy, env=env, capture_output=True,
+                           text=True, check=False).stdout for m in survivors]
+
+
 def run_module(name: str, work: Path, out: Path, max_children: int,
                deselect: list[str] | tuple[str, ...] = (), examples: int = 0) -> dict[str, str]:
     files, tests = MODULES[name]
@@ -123,10 +147,7 @@ def run_module(name: str, work: Path, out: Path, max_children: int,
     # costs a second, and a module without unit tests has hundreds).
     survivors = [m for m, s in sorted(results.items()) if s not in ("killed", "no tests")]
     lines = [f"# {m}: no tests" for m, s in sorted(results.items()) if s == "no tests"]
-    for mutant in survivors:
-        diff = subprocess.run(mutmut + ["show", mutant], cwd=copy, env=env, capture_output=True, text=True,
-                              check=False).stdout
-        lines.append(diff)
+    lines += survivor_diffs(survivors, results, copy, env)
     (out / f"survivors-{name}.txt").write_text("\n".join(lines), encoding="utf-8")
     return results
 
