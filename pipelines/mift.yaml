@@ -15,8 +15,10 @@ blocking:
   params: {margin: 1.0}
 reid:
   use: osnet
-  # one torch thread: on a 2-core machine shared with other work, torch's default (all cores)
-  # oversubscribes and ran 20x slower in our measurements; see docs/appearance.md
+  # the model runs on onnxruntime (the stage's default backend; ort_threads null = one per core, its
+  # idle threads do not spin); torch only loads and exports it, with one thread: on a 2-core machine
+  # shared with other work torch's default (all cores) oversubscribes and ran 20x slower in our
+  # measurements (docs/appearance.md; docs/results.md, "ReID cheap by design")
   params: {num_threads: 1}
 appearance:
   use: fusion

@@ -15,7 +15,7 @@
   OSNet.  ``num_threads`` calls ``torch.set_num_threads`` (a process-wide torch setting).
 * ``backend="onnxruntime"`` runs the same loaded model through onnxruntime instead of torch: the model is exported
   to ONNX in memory (nothing is written to disk) and one CPU session runs it with ``ort_threads`` intra-op threads.
-  On this project's 2-core CPU OSNet x0.25 costs about 10 ms per crop there against 15-25 ms in eager torch.  Its
+  On this project's 2-core CPU OSNet x0.25 costs about 8 ms per crop there against 10-25 ms in eager torch.  Its
   features agree with torch's to about 1e-6 (cosine >= 1 - 1e-5) but are not bit-identical, so the backend is part
   of what a result depends on.  onnxruntime's features do not depend on the batch a crop is in nor on the thread
   count (checked bit for bit in the tests), so skipping crops never changes the ones computed.
@@ -83,6 +83,9 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
                           opset_version=17, do_constant_folding=True, **kwargs)
     options = ort.SessionOptions()
     options.log_severity_level = 3
+    # EXTENDED, not ALL: ALL adds the NCHWc layout transform, which made OSNet x0.25 slower here
+    # (10.4 against 7.6-8.0 ms per crop, one thread, batches of 1-8, this project's 2-core Xeon)
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
     options.intra_op_num_threads = int(threads) if threads else 0
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
