@@ -106,7 +106,7 @@ def test_a_tiny_crop_gets_no_appearance_term_and_no_gate():
     # (0.9, far beyond the gate). With height trust the tiny crop's pair is motion-only, as in mift_mi.
     prob = problem([TINY], [TINY], tsu=[4], appearance=[[0.9]], motion=[[0.0]])
     st = stage(trust_min_height=30.0)
-    np.testing.assert_allclose(st.trust(prob, np.ones(1, dtype=bool)), [0.0])
+    np.testing.assert_allclose(st.trust(prob, np.ones(1, dtype=bool))[0], [0.0])
     assert matches(st, prob) == [(0, 0)]
     assert matches(stage(), prob) == []  # Eq. 13: the gate refuses it
     assert matches(MiftAssociation(MiftParams(miss_rate=0.5, appearance_gate=0.25), SEQ),
@@ -133,11 +133,16 @@ def test_a_clear_margin_keeps_full_weight_and_a_tie_removes_it():
     clear = problem([TALL, FAR_TALL], det, tsu=[4, 4], appearance=[[0.05], [0.6]], motion=[[1.0], [1.0]])
     st = stage(trust_full_margin=0.2)
     eligible = np.ones(2, dtype=bool)
-    np.testing.assert_allclose(st.trust(clear, eligible), [1.0, 1.0])
+    np.testing.assert_allclose(st.trust(clear, eligible), [[1.0, 1.0], [1.0, 1.0]])
     tie = problem([TALL, FAR_TALL], det, tsu=[4, 4], appearance=[[0.20], [0.20]], motion=[[1.0], [1.0]])
-    np.testing.assert_allclose(st.trust(tie, eligible), [0.0, 0.0])
+    np.testing.assert_allclose(st.trust(tie, eligible), [[1.0, 1.0], [0.0, 0.0]])  # (embedding, decisive)
     half = problem([TALL, FAR_TALL], det, tsu=[4, 4], appearance=[[0.10], [0.20]], motion=[[1.0], [1.0]])
-    np.testing.assert_allclose(st.trust(half, eligible), [0.5, 0.5])
+    np.testing.assert_allclose(st.trust(half, eligible)[1], [0.5, 0.5])
+    # with the clear margin appearance decides: track 0 (d_a 0.05) although track 1 is as close in motion
+    assert matches(st, clear) == [(0, 0)]
+    # a tie leaves motion alone (equal costs: the first track), but the gate still refuses a far look
+    far = problem([TALL, FAR_TALL], det, tsu=[4, 4], appearance=[[0.5], [0.5]], motion=[[1.0], [1.0]])
+    assert matches(st, far) == []
 
 
 def test_trust_scales_the_appearance_weight_of_the_cost():
@@ -147,7 +152,7 @@ def test_trust_scales_the_appearance_weight_of_the_cost():
     shifted = [104, 100, 124, 160]  # IoU 16 / 24 = 2/3 -> d_m 1/3
     prob = problem([box], [shifted], tsu=[4], appearance=[[0.2]], motion=[[0.0]])
     st = stage(trust_min_height=40.0)
-    r = st.trust(prob, np.ones(1, dtype=bool))
+    r = st.trust(prob, np.ones(1, dtype=bool))[0]
     np.testing.assert_allclose(r, [0.5])
     a = 0.875 * 0.5
     expected = (1 - a) / 3 + a * 0.2
@@ -179,8 +184,24 @@ def test_spread_trust_reads_the_track_history():
     box = [100, 100, 120, 160]
     prob = problem([box], [box], tsu=[1], appearance=[[0.6]], columns=cols)
     assert matches(stage(trust_max_spread=1.0), prob) == []  # 0.29 < 0.5: full trust, gated
-    np.testing.assert_allclose(stage(trust_max_spread=0.2).trust(prob, np.ones(1, dtype=bool)), [0.0])
+    np.testing.assert_allclose(stage(trust_max_spread=0.2).trust(prob, np.ones(1, dtype=bool))[0], [0.0])
     assert matches(stage(trust_max_spread=0.2), prob) == [(0, 0)]
+
+
+def test_motion_settled_detections_are_not_vetoed_by_appearance():
+    # a tracked track with one detection on it and a far look (0.9): settled by motion, so the
+    # appearance gate does not refuse it; with two tracked tracks about equally close the detection
+    # is contested and the gate applies again
+    box = [100, 100, 140, 200]
+    near = [102, 100, 142, 200]
+    alone = problem([box], [near], tsu=[1], appearance=[[0.9]])
+    assert matches(stage(), alone) == []
+    assert matches(stage(trust_motion_margin=0.2), alone) == [(0, 0)]
+    np.testing.assert_allclose(stage(trust_motion_margin=0.2).trust(alone, np.ones(1, dtype=bool))[0], [0.0])
+    twin = [104, 100, 144, 200]
+    contested = problem([box, twin], [near], tsu=[1, 1], appearance=[[0.9], [0.9]])
+    np.testing.assert_allclose(stage(trust_motion_margin=0.2).trust(contested, np.ones(2, dtype=bool))[0], [1.0, 1.0])
+    assert matches(stage(trust_motion_margin=0.2), contested) == []
 
 
 def test_trust_parameters_are_validated():

@@ -57,8 +57,10 @@ class MiftParams:
               "previous frame are one, or a best ahead of the second (and of its track's second) by more than "
               "this d_m, is matched by motion alone and not embedded. null: embed every detection", ge=0.0)
     # Appearance that fails safe (an extension, docs/paper.md): each set signal gives a factor in
-    # [0, 1]; their product r scales the pair's appearance weight to (1 - w) r and widens its
-    # appearance gate to appearance_gate / r, so r = 0 is the motion-only pair of mift_mi.yaml.
+    # [0, 1]. The product r of the height, visibility, spread and motion-settled factors
+    # scales the pair's appearance weight to (1 - w) r m and widens its appearance gate to
+    # appearance_gate / r, so r = 0 is the motion-only pair of mift_mi.yaml; the margin factor m
+    # (is appearance decisive between the candidates) scales the weight only.
     # All null (the default): Eq. 13 as in the paper, byte-identical to the stage without them.
     trust_min_height: float | None = param(
         None, "appearance trust: a detection crop at most this tall (pixels) gets no appearance term, "
@@ -69,7 +71,12 @@ class MiftParams:
               "from halfway to 1. null: off", ge=0.0, lt=1.0)
     trust_full_margin: float | None = param(
         None, "appearance trust: second-best minus best appearance distance among a detection's (and "
-              "a track's) candidates giving full weight; a tie gives 0. null: off", gt=0.0)
+              "a track's) candidates giving the appearance term full weight; a tie gives 0 (the gate "
+              "stays). null: off", gt=0.0)
+    trust_motion_margin: float | None = param(
+        None, "appearance trust: a detection motion settles (one candidate among the tracks of the previous "
+              "frame, or a best ahead of the second by more than this d_m, both ways) is matched by motion "
+              "alone, as embed_margin does but with every crop embedded. null: off", ge=0.0)
     trust_max_spread: float | None = param(
         None, "appearance trust: track history spread (1 - norm of the mean unit feature) at which the "
               "appearance term is 0; full weight up to half this. null: off", gt=0.0, le=1.0)
@@ -84,12 +91,15 @@ class MiftAssociation(AssociationStage[MiftParams]):
     def __init__(self, params: MiftParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
         self._trusts_by_pair = any(v is not None for v in (
-            params.trust_min_height, params.trust_min_visibility, params.trust_full_margin, params.trust_max_spread))
+            params.trust_min_height, params.trust_min_visibility, params.trust_full_margin, params.trust_max_spread,
+            params.trust_motion_margin))
 
-    def trust(self, problem: AssociationInput, eligible: np.ndarray) -> np.ndarray:
-        """(P,) r in [0, 1]: how far each pair's appearance distance can be trusted (the product of
-        the set `trust_*` factors, mifkit_plugins.appearance_trust). `eligible`: pairs motion allows
-        whose distance is known, the ones the appearance margin is taken over."""
+    def trust(self, problem: AssociationInput, eligible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per pair, in [0, 1]: the trust r in its embedding (the product of the height, visibility,
+        history-spread and motion-settled factors that are set) and how decisive appearance is between its
+        candidates (the margin factor; 1 when unset). The appearance weight is (1 - w) r m, the gate
+        appearance_gate / r. `eligible`: pairs motion allows whose distance is known, the ones the
+        margin is taken over (mifkit_plugins.appearance_trust)."""
         p = self.params
         c = problem.candidates
         t_idx, d_idx = c.track_idx, c.det_idx
@@ -106,13 +116,18 @@ class MiftAssociation(AssociationStage[MiftParams]):
             assert d_a is not None
             margin = np.minimum(trust_lib.group_margin(d_idx, d_a, eligible),
                                 trust_lib.group_margin(t_idx, d_a, eligible))
-            trust *= trust_lib.margin_factor(margin, p.trust_full_margin)
+            decisive = trust_lib.margin_factor(margin, p.trust_full_margin)
+        else:
+            decisive = np.ones(len(c))
+        if p.trust_motion_margin is not None:
+            _, d_m, tracked, _, _, allowed = self._motion_terms(problem)
+            trust *= ~self._settled(problem, d_m, tracked, allowed, p.trust_motion_margin)[d_idx]
         if p.trust_max_spread is not None and problem.tracks.appearance is not None:
             rows, inv = np.unique(t_idx, return_inverse=True)
             spread = trust_lib.history_spread(problem.tracks.appearance, rows)
             if spread is not None:
                 trust *= trust_lib.spread_factor(spread, p.trust_max_spread)[inv]
-        return trust
+        return trust, decisive
 
     def weights(self, problem: AssociationInput) -> np.ndarray:
         """(P,) motion weight w of each candidate pair."""
@@ -149,18 +164,23 @@ class MiftAssociation(AssociationStage[MiftParams]):
         p = self.params
         if p.embed_margin is None:
             return None
-        c = problem.candidates
         _, d_m, tracked, high_det, _, allowed = self._motion_terms(problem)
-        # pairs with the tracks matched in the previous frame: motion alone (w = 1) decides them,
-        # appearance only gates; a detection settled there (one such track, or a clear best both
-        # ways) is not embedded. The rest (lost-track and new candidates, contested ones) are.
-        sel = (allowed & tracked & (d_m <= p.max_cost)).nonzero()[0]
+        return high_det & ~self._settled(problem, d_m, tracked, allowed, p.embed_margin)
+
+    def _settled(self, problem: AssociationInput, d_m: np.ndarray, tracked: np.ndarray, allowed: np.ndarray,
+                 margin: float) -> np.ndarray:
+        """(D,) detections motion settles: pairs with the tracks matched in the previous frame are
+        decided by motion alone (w = 1), appearance only gates them; a detection settled there (one
+        such track, or a best ahead of the second, and of its track's second, by more than `margin`
+        in d_m) needs no appearance. The rest (lost-track and new candidates, contested ones) do."""
+        c = problem.candidates
+        sel = (allowed & tracked & (d_m <= self.params.max_cost)).nonzero()[0]
         t, d, cost = c.track_idx[sel], c.det_idx[sel], d_m[sel]
         settled = np.zeros(c.n_dets, dtype=bool)
         settled[d] = True
-        settled[d[close_rivals(d, cost, p.embed_margin)]] = False  # two tracks close for one detection
-        settled[d[close_rivals(t, cost, p.embed_margin)]] = False  # two detections close for one track
-        return high_det & ~settled  # low-score detections meet only IoU (round 2)
+        settled[d[close_rivals(d, cost, margin)]] = False  # two tracks close for one detection
+        settled[d[close_rivals(t, cost, margin)]] = False  # two detections close for one track
+        return settled
 
     def associate(self, problem: AssociationInput) -> Matches:
         p = self.params
@@ -172,11 +192,12 @@ class MiftAssociation(AssociationStage[MiftParams]):
         if problem.appearance_distance is not None and self._trusts_by_pair:
             d_a = problem.appearance_distance
             known = ~np.isnan(d_a)
-            trust = self.trust(problem, allowed & known)
-            a = (1.0 - self.weights(problem)) * trust  # weight of the appearance term
+            trust, decisive = self.trust(problem, allowed & known)
+            a = (1.0 - self.weights(problem)) * trust * decisive  # weight of the appearance term
             d_a0 = np.where(known, d_a, 0.0)
             cost = np.where(known, (1.0 - a) * d_m + a * d_a0, d_m)
-            # the gate loosens with the trust: appearance_gate / r (r = 1: the gate, r = 0: none)
+            # the gate widens with the trust in the embedding: appearance_gate / r (r = 0: no gate); a
+            # tie between candidates says nothing against the gate's "not the same person"
             allowed &= ~known | (d_a0 * trust <= p.appearance_gate)
         elif problem.appearance_distance is not None:
             d_a = problem.appearance_distance
