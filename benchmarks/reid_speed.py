@@ -9,8 +9,10 @@ repeat the configurations run one after another over the first ``--frames`` fram
 decoded with the runner's prefetching `ImageLoader`, ECC from the images, nothing written): that alternation and
 the ratio to the first configuration are what a shared machine's load moves least. Per configuration the script
 prints the best and median loop wall time, the process CPU time of the loop (both cores: the decoding thread
-and onnxruntime's pool are counted), per-stage ms/frame of the best repeat, crops computed and the start-up
-(the first pass's tracker construction: model loading, the onnxruntime export; later passes reuse the model).
+and onnxruntime's pool are counted), the main thread's own CPU time, the frames/s bound they give for an idle
+2-core machine (wall >= main-thread CPU and >= process CPU / 2; an upper bound, not a measurement), per-stage
+ms/frame of the best repeat, crops computed and the start-up (the first pass's tracker construction: model
+loading, the onnxruntime export; later passes reuse the model).
 The load average is printed before and after.
 """
 
@@ -56,14 +58,14 @@ def run_once(seq_dir: Path, overrides: list[str], frames: int) -> dict:
     build = time.perf_counter() - t0
     loader = ImageLoader(seq)
     bounds = np.searchsorted(table.frames, np.arange(1, n + 2), side="left").tolist()
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    wall0, cpu0, main0 = time.perf_counter(), time.process_time(), time.thread_time()
     for f in range(1, n + 1):
         lo, hi = bounds[f - 1], bounds[f]
         tracker.update(table.boxes[lo:hi], table.scores[lo:hi], image=partial(loader, f))
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    wall, cpu, main = time.perf_counter() - wall0, time.process_time() - cpu0, time.thread_time() - main0
     loader.close()
     stats = tracker.stats()
-    return {"frames": n, "wall": wall, "cpu": cpu, "build": build,
+    return {"frames": n, "wall": wall, "cpu": cpu, "main": main, "build": build,
             "stages": dict(tracker.timings.stage_seconds),
             "computed": stats.get("reid.crops_computed", 0), "skipped": stats.get("reid.crops_skipped", 0)}
 
@@ -84,7 +86,8 @@ def main(argv=None) -> int:
     for _ in range(args.repeats):
         for name, sets in configs:
             parts = [run_once(s, sets, args.frames) for s in seqs]
-            total = {k: sum(p[k] for p in parts) for k in ("frames", "wall", "cpu", "build", "computed", "skipped")}
+            keys = ("frames", "wall", "cpu", "main", "build", "computed", "skipped")
+            total = {k: sum(p[k] for p in parts) for k in keys}
             total["stages"] = {k: sum(p["stages"][k] for p in parts) for k in TIMED}
             runs[name].append(total)
     load_after = os.getloadavg()
@@ -92,7 +95,8 @@ def main(argv=None) -> int:
           f"load average {load_before[0]:.1f} before, {load_after[0]:.1f} after; {os.cpu_count()} CPUs")
     base_wall = min(r["wall"] for r in runs[configs[0][0]])
     base_cpu = min(r["cpu"] for r in runs[configs[0][0]])
-    head = ("| config | frames/s (best) | median | ms/frame wall | ms/frame CPU | frames/s per CPU-s/2 | "
+    head = ("| config | frames/s (best) | median | ms/frame wall | ms/frame CPU | main thread CPU | "
+            "quiet 2-core bound frames/s | "
             "x baseline (wall) | x baseline (CPU) | crops computed / skipped | start-up s | "
             + " | ".join(TIMED) + " |")
     print(head)
@@ -103,16 +107,20 @@ def main(argv=None) -> int:
         best = min(rs, key=lambda r: r["wall"])
         n = best["frames"]
         cpu = min(r["cpu"] for r in rs)
+        main = min(r["main"] for r in rs)
         row = {"config": name, "overrides": sets, "frames": n,
                "fps_best": n / best["wall"], "fps_median": n / statistics.median(r["wall"] for r in rs),
-               "ms_wall": 1e3 * best["wall"] / n, "ms_cpu": 1e3 * cpu / n, "fps_cpu2": n / (cpu / 2),
+               "ms_wall": 1e3 * best["wall"] / n, "ms_cpu": 1e3 * cpu / n, "ms_main": 1e3 * main / n,
+               # wall time cannot beat the main thread's own CPU time nor half the process's on 2 cores
+               "fps_bound": n / max(main, cpu / 2),
                "speedup_wall": base_wall / best["wall"], "speedup_cpu": base_cpu / cpu,
                "computed": best["computed"], "skipped": best["skipped"],
                "startup": rs[0]["build"],  # the first pass builds the model (later ones reuse it)
                "stages_ms": {k: 1e3 * v / n for k, v in best["stages"].items()}}
         summary.append(row)
         print(f"| {name} | {row['fps_best']:.1f} | {row['fps_median']:.1f} | {row['ms_wall']:.1f} | "
-              f"{row['ms_cpu']:.1f} | {row['fps_cpu2']:.1f} | {row['speedup_wall']:.2f} | {row['speedup_cpu']:.2f} | "
+              f"{row['ms_cpu']:.1f} | {row['ms_main']:.1f} | {row['fps_bound']:.1f} | "
+              f"{row['speedup_wall']:.2f} | {row['speedup_cpu']:.2f} | "
               f"{row['computed']} / {row['skipped']} | {row['startup']:.1f} | "
               + " | ".join(f"{row['stages_ms'][k]:.1f}" for k in TIMED) + " |")
     if args.json:

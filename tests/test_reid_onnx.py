@@ -75,10 +75,13 @@ def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt):
     a = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend="onnxruntime", ort_threads=1)
     b = ReidExtractor("mifnet", small_ckpt, batch_size=1, backend="onnxruntime", ort_threads=2)
     c = ReidExtractor("mifnet", small_ckpt, batch_size=26, pad_last=True, backend="onnxruntime", ort_threads=1)
+    d = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend="onnxruntime", ort_threads=3)  # shares 9+8+9, then 1+2+1
     fa, va = a.embed(frame, boxes)
-    for other in (b, c):
+    assert a._pool is None
+    for other in (b, c, d):
         fo, vo = other.embed(frame, boxes)
         assert np.array_equal(fa, fo) and np.array_equal(va, vo)  # bit for bit
+    assert d._pool is not None and d._pool._max_workers == 2  # the split ran on two more threads
     # a crop embedded alone gives the same bits as in a batch: skipping crops changes no computed one
     one, _ = a.embed(frame, boxes[3:4])
     assert np.array_equal(one[0], fa[3])

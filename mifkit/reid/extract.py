@@ -14,7 +14,8 @@
 * ``features`` is (N, 512) float32; ``visibility`` is (N,) float32 in [0, 1] for the paper model and ``None`` for
   OSNet.  ``num_threads`` calls ``torch.set_num_threads`` (a process-wide torch setting).
 * ``backend="onnxruntime"`` runs the same loaded model through onnxruntime instead of torch: the model is exported
-  to ONNX in memory (nothing is written to disk) and one CPU session runs it with ``ort_threads`` intra-op threads.
+  to ONNX in memory (nothing is written to disk) and one CPU session runs it, a batch's crops split into
+  ``ort_threads`` shares run on as many threads at once (default: one per core).
   On this project's 2-core CPU OSNet x0.25 costs about 8 ms per crop there against 10-25 ms in eager torch.  Its
   features agree with torch's to about 1e-6 (cosine >= 1 - 1e-5) but are not bit-identical, so the backend is part
   of what a result depends on.  onnxruntime's features do not depend on the batch a crop is in nor on the thread
@@ -25,7 +26,9 @@ from __future__ import annotations
 
 import inspect
 import io
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -55,13 +58,13 @@ def to_model_array(batch_bgr: np.ndarray) -> np.ndarray:
     return out
 
 
-def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool,
-                 threads: int | None) -> Any:
+def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool) -> Any:
     """An onnxruntime CPU session running `model` (eval mode), exported in memory: nothing touches the disk.
 
-    The batch axis is dynamic, so one session serves every batch size. `threads` (None: onnxruntime's
-    default, one per core) is the session's intra-op pool; spinning is off so that idle pool threads do not
-    burn a core other work (image decoding, other processes) could use."""
+    The batch axis is dynamic, so one session serves every batch size. Each call runs on one thread (the
+    caller's): `ReidExtractor` parallelises by running shares of a batch on several threads at once (run is
+    thread-safe), which kept both cores busy where onnxruntime's own intra-op pool, waking per small op, left
+    most of the work on the calling thread of a loaded machine."""
     try:
         import onnx  # noqa: F401  # torch's TorchScript exporter needs it
         import onnxruntime as ort
@@ -86,7 +89,7 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     # EXTENDED, not ALL: ALL adds the NCHWc layout transform, which made OSNet x0.25 slower here
     # (10.4 against 7.6-8.0 ms per crop, one thread, batches of 1-8, this project's 2-core Xeon)
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
-    options.intra_op_num_threads = int(threads) if threads else 0
+    options.intra_op_num_threads = 1
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
@@ -150,7 +153,9 @@ class ReidExtractor:
         self.last_valid = np.zeros(0, dtype=bool)
         self.backend = backend
         self.session = None if backend == "torch" else onnx_session(self.model, self.input_size,
-                                                                    self.has_visibility, ort_threads)
+                                                                    self.has_visibility)
+        self.ort_threads = int(ort_threads) if ort_threads else (os.cpu_count() or 1)
+        self._pool: ThreadPoolExecutor | None = None
 
     @classmethod
     def from_model(cls, model: torch.nn.Module, input_size: tuple[int, int], has_visibility: bool, *,
@@ -180,8 +185,22 @@ class ReidExtractor:
             emb, vis = out, None
         return F.normalize(emb.float(), dim=1), vis
 
+    def _run_onnx(self, batch: np.ndarray) -> list[np.ndarray]:
+        return self.session.run(None, {"crops": to_model_array(batch)})  # type: ignore[union-attr]
+
     def _forward_onnx(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        out = self.session.run(None, {"crops": to_model_array(batch)})  # type: ignore[union-attr]
+        """One batch, split into up to `ort_threads` contiguous shares run at once (the caller runs the first).
+        A crop's features do not depend on the batch it is in, so the split changes no bit of the result."""
+        shares = min(self.ort_threads, len(batch))
+        if shares > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.ort_threads - 1, thread_name_prefix="mifkit-reid")
+            cuts = np.linspace(0, len(batch), shares + 1).round().astype(int)
+            pending = [self._pool.submit(self._run_onnx, batch[a:b]) for a, b in zip(cuts[1:-1], cuts[2:])]
+            parts = [self._run_onnx(batch[cuts[0]:cuts[1]])] + [job.result() for job in pending]
+            out = [np.concatenate([part[k] for part in parts]) for k in range(len(parts[0]))]
+        else:
+            out = self._run_onnx(batch)
         emb = out[0].astype(np.float32, copy=False)
         # F.normalize's rule: divide by max(norm, 1e-12)
         emb = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), np.float32(1e-12))

@@ -48,8 +48,8 @@ class ReIDParams:
         "onnxruntime", "what runs the model: onnxruntime (CPU; the loaded model exported to ONNX in memory at "
                        "start, 1.5-2x cheaper per crop than torch here; features equal torch's to ~1e-6) or torch "
                        "(also on cuda)")
-    ort_threads: int | None = param(None, "onnxruntime intra-op threads (backend onnxruntime only); null = one per "
-                                          "core", ge=1)
+    ort_threads: int | None = param(None, "backend onnxruntime: a batch's crops are split into this many shares run "
+                                          "on as many threads at once (same features); null = one per core", ge=1)
     input_size: tuple[int, int] | None = param(
         None, "crop size [height, width] fed to the model; null = the size it was trained with "
               "(OSNet 256x128, the paper model 128x64). Smaller is faster and less accurate")
