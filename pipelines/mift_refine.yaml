@@ -1,11 +1,16 @@
 # MIFT with Algorithm 1's Regress_and_Classify step (paper Sec. 3, Tracktor's regression): after the
 # motion prediction, each confirmed track's box is regressed onto the person in the new image by the
-# refine head trained here (mifkit/weights/refine_head.pt, `mifkit refine train`, docs/paper.md)
-# and scored as person or not. Refined boxes steer blocking and association; a track scored below
-# min_person_score that no detection matches ends; detections on a refined track start no new one.
-# update_unmatched is off here: Tracktor's carrying of missed tracks on their regressed boxes gave
-# 2.3 MOTA less over the held-out folds with this small head, whose boxes are too loose for a
-# reported row (docs/results.md, "Refine": both policies, and this one chosen on those figures).
+# refine head trained here (mifkit/weights/refine_head.pt, `mifkit refine train`, docs/paper.md).
+# The policy below was chosen over 52 candidates by cross-validation by sequence on the ten image
+# sequences (docs/results.md, "Refine"); with this small head it is a cautious one:
+# - box_weight 0.5: a track's box moves half way from its motion prediction to the refined box (the
+#   head's boxes are loose, held-out IoU 0.67-0.76);
+# - min_person_score 0, trust_score 0: the person score ends no track and every refined box is used
+#   (ending tracks on the head's score cost IDF1 on the held-out folds);
+# - birth_iou 0.3: an unmatched detection overlapping a refined track box by more starts no track
+#   (NMS([B_t, D_t])), the main source of the MOTA gain (fewer false positives);
+# - update_unmatched false: a missed track is not carried on its refined box (carrying doubled the
+#   false positives on ADL-Rundle-6, 1080p).
 #   mifkit run pipelines/mift_refine.yaml --data examples/data/TUD-Campus --out runs/refine
 name: mift_refine
 description: MIFT + refine head (Regress_and_Classify and NMS([B_t, D_t]) of Algorithm 1).
@@ -14,7 +19,11 @@ refine:
   use: head
   params:
     num_threads: 1
-    min_person_score: 0.5   # Tracktor's sigma_active
-    birth_iou: 0.5
+    min_person_score: 0.0   # Tracktor's sigma_active is 0.5
+    trust_score: 0.0
+    min_refine_iou: 0.0
+    kill_frames: 1
+    box_weight: 0.5
+    birth_iou: 0.3
     update_unmatched: false
     max_lost: 0
