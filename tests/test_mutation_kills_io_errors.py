@@ -450,3 +450,40 @@ def test_output_file_checks(tmp_path):
     readonly.write_text("x", encoding="utf-8")
     readonly.chmod(0o444)  # the folder is writable: the atomic rename can replace it
     assert paths.check_output_file(readonly, key="--report") == readonly
+
+
+def test_csv_and_jsonl_rows_keep_file_order_within_a_frame(tmp_path):
+    # 300 rows in frames 3, 1, 2 repeating: a sort that is not stable reorders rows within a frame
+    frames = [(k % 3 + 2) % 3 + 1 for k in range(300)]
+    csv_path = write(tmp_path, "d.csv", HEADER + "\n" + "".join(f"{f},{k},0,{k + 5},10,0.5\n"
+                                                                  for k, f in enumerate(frames)))
+    jsonl_path = write(tmp_path, "d.jsonl", "".join(f'{{"frame": {f}, "box": [{k}, 0, {k + 5}, 10], "score": 0.5}}\n'
+                                                    for k, f in enumerate(frames)))
+    expect = np.concatenate([np.flatnonzero(np.array(frames) == f) for f in (1, 2, 3)])
+    for path, first_line in ((csv_path, 2), (jsonl_path, 1)):
+        table = read_detection_file(path)
+        assert table.boxes[:, 0].tolist() == expect.tolist()
+        assert table.lines.tolist() == (expect + first_line).tolist()
+
+
+def test_two_duplicated_columns_are_both_named(tmp_path):
+    path = write(tmp_path, "d.csv", HEADER + ",x1,score\n")
+    assert error_of(read_detection_file, path) == f"{path}:1: column(s) score, x1 appear more than once in the header"
+
+
+def test_check_frames_at_one_row_and_one_frame(tmp_path):
+    one = read_detection_file(write(tmp_path, "d.csv", f"{HEADER}\n2,1,2,3,4,1\n"))
+    assert error_of(check_frames, one, 1, "src") == \
+        "src:2: detection for frame 2, but the source has only 1 frames (last detection frame 2)"
+
+
+def test_det_txt_with_trailing_commas_reads_like_the_clean_file(tmp_path):
+    clean = write(tmp_path, "clean.txt", "2,-1,5,6,10,20,0.5\n1,-1,1,2,3,4,0.9\n")
+    trailing = write(tmp_path, "trailing.txt", "2,-1,5,6,10,20,0.5,\n1,-1,1,2,3,4,0.9,\n")  # the fast parser refuses it
+    a, b = read_detections(clean), read_detections(trailing)
+    assert b.frames.tolist() == a.frames.tolist() == [1, 2]
+    assert b.boxes.tolist() == a.boxes.tolist() == [[1, 2, 4, 6], [5, 6, 15, 26]]
+    assert b.scores.tolist() == a.scores.tolist() == [0.9, 0.5]
+    assert b.boxes.dtype == np.float64 and b.frames.dtype == np.int64
+    mixed = write(tmp_path, "mixed.txt", "1,-1,1,2,3,4,0.9,\n1,-1,1,2,3,4,0.9,-1,-1,-1,\n")
+    assert error_of(read_detections, mixed) == f"{mixed}:2: expected 7 columns like the first row, got 10"
