@@ -487,3 +487,20 @@ def test_det_txt_with_trailing_commas_reads_like_the_clean_file(tmp_path):
     assert b.boxes.dtype == np.float64 and b.frames.dtype == np.int64
     mixed = write(tmp_path, "mixed.txt", "1,-1,1,2,3,4,0.9,\n1,-1,1,2,3,4,0.9,-1,-1,-1,\n")
     assert error_of(read_detections, mixed) == f"{mixed}:2: expected 7 columns like the first row, got 10"
+
+
+def test_preflight_finds_a_frame_beyond_seqlength_in_a_later_sequence(tmp_path):
+    from mifkit.io.mot import preflight_sequences
+
+    good = _sequence(tmp_path, "A", "A")
+    bad = _sequence(tmp_path, "B", "B")
+    (bad / "det" / "det.txt").write_text("1,-1,1,2,3,4,1\n4,-1,1,2,3,4,1\n", encoding="utf-8")  # seqLength=3
+    assert error_of(preflight_sequences, [good, bad]) == \
+        f"{bad / 'det' / 'det.txt'}:2: frame 4 is beyond seqLength 3 of seqinfo.ini"
+
+
+def test_an_ini_line_without_a_value_is_a_located_error(tmp_path):
+    seq = _sequence(tmp_path, "S", "S")
+    ini = seq / "seqinfo.ini"
+    ini.write_text(ini.read_text(encoding="utf-8") + "novalue\n", encoding="utf-8")  # configparser: no lineno
+    assert error_of(read_seqinfo, seq) == f"{ini}: not a valid ini file: ParsingError"
