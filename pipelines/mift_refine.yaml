@@ -1,8 +1,9 @@
 # MIFT with Algorithm 1's Regress_and_Classify step (paper Sec. 3, Tracktor's regression): after the
 # motion prediction, each confirmed track's box is regressed onto the person in the new image by the
 # refine head trained here (mifkit/weights/refine_head.pt, `mifkit refine train`, docs/paper.md).
-# The policy below was chosen over 52 candidates by cross-validation by sequence on the ten image
-# sequences (docs/results.md, "Refine"); with this small head it is a cautious one:
+# The policy below is the best of 52 candidates over the ten image sequences by the score that the
+# cross-validation by sequence uses (held-out figures: docs/results.md, "Refine"); with this small
+# head it is a cautious one:
 # - box_weight 0.5: a track's box moves half way from its motion prediction to the refined box (the
 #   head's boxes are loose, held-out IoU 0.67-0.76);
 # - min_person_score 0, trust_score 0: the person score ends no track and every refined box is used
