@@ -53,6 +53,9 @@ class SequenceInfo:
     image_dir: Path | None = None
     image_ext: str = ".jpg"
     detector: str | None = None
+    # False: `finalize` will never be called (a live stream tracked online only), so a stage keeps
+    # nothing for it and its memory does not grow with the stream's length
+    post_processed: bool = True
 
     @property
     def has_images(self) -> bool:

@@ -162,12 +162,14 @@ class Tracker:
     resolved `Pipeline`. `frame_size` (w, h) in pixels and `fps` describe the stream; `overrides`
     are `--set`-style `key=value` strings. `score_scale` overrides the pipeline's
     `detections.score_scale` (e.g. the scale a file source knows for its detector). Instances are
-    independent: ids count from 1 per instance.
+    independent: ids count from 1 per instance. `offline=False` is for unbounded live streams: no
+    result rows are kept for `finish` (which then raises), so memory stays bounded by the live
+    tracks; `update`'s output is the same either way.
     """
 
     def __init__(self, pipeline: str | Path | Pipeline, *, frame_size: tuple[int, int], fps: float | None = None,
                  overrides: Iterable[str] = (), name: str = "stream", score_scale: str | None = None,
-                 registry: Registry | None = None, image_dir: Path | None = None) -> None:
+                 registry: Registry | None = None, image_dir: Path | None = None, offline: bool = True) -> None:
         if registry is None:
             from mifkit.plugins import build_registry
 
@@ -186,8 +188,9 @@ class Tracker:
         self.pipeline = pipeline
         self.registry = registry
         self.score_scale_name = score_scale or pipeline.detections.score_scale
+        self.offline = bool(offline)
         self.sequence = SequenceInfo(name=name, frame_rate=float(fps or 30.0), length=0, width=width,
-                                     height=height, image_dir=image_dir)
+                                     height=height, image_dir=image_dir, post_processed=self.offline)
         self.reset()
 
     # ------------------------------------------------------------------ public API
@@ -364,6 +367,9 @@ class Tracker:
     def finish(self) -> np.ndarray:
         """(R, 7) frame, id, x1, y1, x2, y2, score of the whole stream after the lifecycle's offline
         post-processing: exactly what `mifkit run` writes. Ends the stream (see `reset`)."""
+        if not self.offline:
+            raise RuntimeError("finish(): this Tracker was made with offline=False and keeps no rows to "
+                               "post-process; its output is what update() returned")
         self._finished = True
         rows = np.concatenate(self._rows) if self._rows else np.zeros((0, 7))
         return self._lifecycle.finalize(rows)
@@ -522,7 +528,8 @@ class Tracker:
                 block[:, 6] = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
                 origin = rep_det if input_rows is None else np.where(rep_det >= 0, input_rows[rep_det], -1)
             block.flags.writeable = False  # the caller gets views of it; `finish` concatenates copies
-            self._rows.append(block)
+            if self.offline:
+                self._rows.append(block)
             confirmed = lifecycle.confirmed(view, frame)[rep_rows].nonzero()[0]
             if len(confirmed) == len(rep_rows):
                 tracks = Tracks(f, ids, block[:, 2:6], block[:, 6], origin)

@@ -226,3 +226,24 @@ def test_an_image_of_another_size_than_frame_size_is_refused(registry):
         tracker.update(box, score, image=np.zeros((48, 64, 3), np.uint8))
     with pytest.raises(ValueError, match="image: expected an"):
         tracker.update(box, score, image=np.zeros((480, 640), np.uint8))
+
+
+def test_offline_false_gives_the_same_online_output_and_keeps_no_history(registry):
+    """A live stream (offline=False): the same Tracks frame by frame, nothing kept per frame for
+    `finish` (tracker or lifecycle), and `finish` refuses instead of returning partial rows."""
+    pipeline = resolve_pipeline(PIPELINES / "mi.yaml", registry)  # interpolate_min_score set: rows' scores kept
+    seq = read_seqinfo(MINI_SEQ)
+    offline, live = (Tracker(pipeline, frame_size=(seq.width, seq.height), fps=seq.frame_rate, name=seq.name,
+                             score_scale=sequence_score_scale(pipeline, seq), registry=registry, offline=flag)
+                     for flag in (True, False))
+    a, b = feed(offline, MINI_SEQ, MINI_GMC), feed(live, MINI_SEQ, MINI_GMC)
+    assert sum(len(t) for t in a) > 100
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.rows(), y.rows())
+        np.testing.assert_array_equal(x.det_index, y.det_index)
+    assert len(offline._rows) > 0 and offline.stages["lifecycle"]._row_norm  # what finish() needs...
+    assert live._rows == [] and not live.stages["lifecycle"]._row_norm       # ...is not kept online
+    assert live.stages["lifecycle"]._confirmed == []
+    with pytest.raises(RuntimeError, match="offline=False"):
+        live.finish()
+    assert len(offline.finish()) > 100

@@ -51,7 +51,8 @@ class DefaultLifecycle(LifecycleStage[LifecycleParams]):
 
     def spawn(self, detections: Detections, unmatched: np.ndarray, frame: Frame) -> np.ndarray:
         born = unmatched if self.birth_score is None else unmatched[detections.scores[unmatched] >= self.birth_score]
-        if self.params.interpolate_max_gap > 0 and self.params.interpolate_min_score is not None:
+        if self.params.interpolate_max_gap > 0 and self.params.interpolate_min_score is not None \
+                and self.sequence.post_processed:
             # Every detection that is not left unmatched here is matched to a track or starts one, and every
             # such track reports a row this frame (`report`): their normalised scores are this frame's rows'.
             owned = np.ones(len(detections), dtype=bool)
@@ -62,7 +63,7 @@ class DefaultLifecycle(LifecycleStage[LifecycleParams]):
 
     def report(self, tracks: TrackView, frame: Frame) -> np.ndarray:
         newly = tracks.hits == self.params.min_hits  # confirmed by this frame's match
-        if newly.any():
+        if newly.any() and self.sequence.post_processed:
             self._confirmed.append(tracks.ids[newly])
         return tracks.time_since_update == 0
 
