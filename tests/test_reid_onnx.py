@@ -124,3 +124,33 @@ def test_unknown_backend_and_cuda_are_refused(small_ckpt):
         ReidExtractor("mifnet", small_ckpt, backend="tensorrt")
     with pytest.raises(MifkitError, match="CPU only"):
         ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", device="cuda")
+
+
+def test_a_forked_child_starts_its_own_share_pool(small_ckpt):
+    """`--jobs` workers are forked: the parent's pool threads do not exist there, so a child that used the
+    inherited pool would wait forever."""
+    import os
+
+    if not hasattr(os, "fork"):
+        pytest.skip("no fork on this platform")
+    frame, boxes = frame_and_boxes()
+    ex = ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", ort_threads=2)
+    parent, _ = ex.embed(frame, boxes)
+    assert ex._pool is not None
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report whether the pool was dropped and the features are the same bits
+        try:
+            dropped = ex._pool is None
+            if not dropped:  # embedding would hang on the inherited pool: fail instead
+                os.write(write, b"pool kept")
+            else:
+                child, _ = ex.embed(frame, boxes)
+                os.write(write, b"ok" if np.array_equal(child, parent) else b"features differ")
+        finally:
+            os._exit(0)
+    os.close(write)
+    _, status = os.waitpid(pid, 0)
+    answer = os.read(read, 16)
+    os.close(read)
+    assert status == 0 and answer == b"ok"

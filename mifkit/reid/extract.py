@@ -28,6 +28,7 @@ import inspect
 import io
 import os
 import warnings
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,20 @@ ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
 # (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
 _SCALE = (1.0 / (255.0 * IMAGENET_STD.astype(np.float64))).astype(np.float32)
 _SHIFT = (-IMAGENET_MEAN.astype(np.float64) / IMAGENET_STD.astype(np.float64)).astype(np.float32)
+
+
+# Extractors with a share pool: a forked child (`--jobs` workers) inherits the pool objects but not their
+# threads, so a submit there would wait forever; the child drops them and starts its own on first use.
+_POOLED: "weakref.WeakSet[ReidExtractor]" = weakref.WeakSet()
+
+
+def _drop_pools_in_child() -> None:
+    for extractor in list(_POOLED):
+        extractor._pool = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_drop_pools_in_child)
 
 
 def to_model_array(batch_bgr: np.ndarray) -> np.ndarray:
@@ -195,6 +210,7 @@ class ReidExtractor:
         if shares > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.ort_threads - 1, thread_name_prefix="mifkit-reid")
+                _POOLED.add(self)
             cuts = np.linspace(0, len(batch), shares + 1).round().astype(int)
             pending = [self._pool.submit(self._run_onnx, batch[a:b]) for a, b in zip(cuts[1:-1], cuts[2:])]
             parts = [self._run_onnx(batch[cuts[0]:cuts[1]])] + [job.result() for job in pending]
