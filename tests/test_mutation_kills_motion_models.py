@@ -57,3 +57,33 @@ def test_box_state_is_a_float_copy_of_the_detections():
     state = motion.init_state(floats, Frame(1, SEQ, None))
     motion.update(state, np.array([0]), np.array([[0.0, 0.0, 1.0, 1.0]]), Frame(2, SEQ, None))
     assert floats[0].tolist() == [1, 2, 11, 22]
+
+
+def test_noise_scales_with_the_squared_box_height():
+    from mifkit_plugins.motion.kalman_core import BatchKalman
+
+    kf = BatchKalman(0.15, 1.2, 0.011, 0.013, 0.17, 0.019)
+    mean = np.zeros((3, 8))
+    mean[:, 3] = [50.0, 0.5, 2.0]  # heights; below 1 px counts as 1
+    h2 = np.array([2500.0, 1.0, 4.0])
+    np.testing.assert_allclose(kf.process_noise(mean), h2[:, None, None] * kf.Q_unit, rtol=1e-15)
+    np.testing.assert_allclose(kf.measurement_noise(mean), (h2 * 0.17 ** 2)[:, None, None] * np.eye(4), rtol=1e-15)
+
+
+def test_a_step_other_than_dt_moves_by_that_step_in_both_backends():
+    # MI predicts with dt + Ic: the transition of that step, not the filter's F of dt
+    from mifkit_plugins.motion.kalman_core import BatchKalman, CompactCovariance, FullCovariance, transition
+
+    kf = BatchKalman(0.15, 1.2, 0.011, 0.013, 0.17, 0.019)
+    compact, full = CompactCovariance(kf), FullCovariance(kf)
+    boxes = np.array([[10.0, 20.0, 50.0, 120.0], [200.0, 40.0, 230.0, 110.0]])
+    mean_c, cov_c = compact.initiate(boxes)
+    mean_f, cov_f = full.initiate(boxes)
+    mean_c[:, 4:] = mean_f[:, 4:] = [[3.0, -2.0, 0.5, 1.0], [-4.0, 1.0, 0.0, -0.5]]  # velocities
+    for step in (0.15, 0.4):
+        expected = mean_f @ transition(step).T
+        np.testing.assert_allclose(compact.predict(mean_c, cov_c, step, None)[0], expected, rtol=1e-12)
+        new_mean, new_cov = full.predict(mean_f, cov_f, step, None)
+        np.testing.assert_allclose(new_mean, expected, rtol=1e-12)
+        np.testing.assert_allclose(new_cov, kf.predict(mean_f, cov_f, transition(step))[1], rtol=1e-12)
+    assert not np.allclose(transition(0.4), kf.F)
