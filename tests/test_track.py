@@ -130,32 +130,35 @@ def test_track_bad_inputs_exit_2_with_one_line(cli, tmp_path):
 
 
 def test_ctrl_c_stops_cleanly_with_what_was_tracked_written(tmp_path):
+    """SIGINT in the middle of a run: exit 130, the frames tracked so far written, no .part left.
+    The child sends the signal to itself at frame 5 (a wrapped `Tracker.update`), so the test does
+    not race the tracker on a loaded machine."""
     import os
-    import signal
     import subprocess
     import sys
-    import time
 
+    child = (
+        "import os, signal, sys\n"
+        "import mifkit.tracker as t\n"
+        "update = t.Tracker.update\n"
+        "def interrupted(self, *a, **k):\n"
+        "    if self.frame_index == 4:\n"
+        "        os.kill(os.getpid(), signal.SIGINT)\n"
+        "    return update(self, *a, **k)\n"
+        "t.Tracker.update = interrupted\n"
+        "from mifkit.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
     video = make_video(TUD_CAMPUS, tmp_path / "clip.mp4", 40)
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "plugins")]))
-    proc = subprocess.Popen([sys.executable, "-m", "mifkit.cli", "track", str(video), "--detector", "hog",
-                             "--pipeline", "kalman", "--set", "lifecycle.params.min_length=1", "--out", str(out),
-                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.monotonic() + 120
-    written = 0
-    while time.monotonic() < deadline and proc.poll() is None:  # the online output streams to a .part file
-        parts = list(out.glob(".clip.jsonl.*.part")) if out.exists() else []
-        written = len(parts[0].read_bytes().splitlines()) if parts else 0
-        if written >= 3:
-            break
-        time.sleep(0.2)
-    assert written >= 3, "tracking did not start"
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
+    proc = subprocess.run([sys.executable, "-c", child, "track", str(video), "--detector", "hog",
+                           "--pipeline", "kalman", "--set", "lifecycle.params.min_length=1", "--out", str(out),
+                           "--quiet"], capture_output=True, text=True, env=env, timeout=300)
+    stderr = proc.stderr
     assert proc.returncode == 130, stderr
     assert "interrupted after frame" in stderr and "Traceback" not in stderr
     online = (out / "clip.jsonl").read_text().splitlines()
-    assert 3 <= len(online) < 40
+    assert 4 <= len(online) <= 5
     assert (out / "clip.txt").is_file()
     assert not list(out.glob(".*.part"))  # no temporary file left
