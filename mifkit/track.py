@@ -89,6 +89,7 @@ class TrackSettings:
     fps: float | None = None
     max_frames: int | None = None
     plugins: str | None = None  # MIFKIT_PLUGINS of the command, handed to workers
+    online_only: bool = False  # no rows kept for Tracker.finish (bounded memory on a live stream)
 
 
 @dataclass
@@ -110,7 +111,7 @@ def _settings(args) -> TrackSettings:
     return TrackSettings(pipeline=pipeline, overrides=tuple(args.set), detector=args.detector,
                          detector_set=tuple(args.detector_set), detections_format=args.detections_format,
                          score_scale=args.score_scale, fps=args.fps, max_frames=args.max_frames,
-                         plugins=os.environ.get("MIFKIT_PLUGINS"))
+                         plugins=os.environ.get("MIFKIT_PLUGINS"), online_only=args.online_only)
 
 
 def _build(info, settings: TrackSettings, detections: str | None, registry, pipeline):
@@ -124,7 +125,7 @@ def _build(info, settings: TrackSettings, detections: str | None, registry, pipe
     else:
         detector = build_detector(settings.detector or "hog", list(settings.detector_set), registry, info)
     tracker = Tracker(pipeline, frame_size=(info.width, info.height), fps=info.frame_rate, name=info.name,
-                      score_scale=settings.score_scale, registry=registry)
+                      score_scale=settings.score_scale, registry=registry, offline=not settings.online_only)
     return detector, tracker
 
 
@@ -157,7 +158,7 @@ def _track_source(source, detector, tracker, settings: TrackSettings, write: Cal
     finally:
         if bar is not None:
             bar.close()
-    rows = tracker.finish()
+    rows = tracker.finish() if tracker.offline else np.zeros((0, 7))
     t = tracker.timings
     stats = tracker.stats() | {f"detector.{k}": v for k, v in detector.stats().items()}
     return SourceResult(info.name, rows, frames, t.loop_seconds, dict(t.stage_seconds), stats, interrupted)
@@ -313,6 +314,9 @@ def cmd_track(args) -> int:
     out_dir = Path(args.out)
     check_output_dir(out_dir)
     specs = expand_sources([str(s) for s in args.source])
+    if args.online_only and (len(specs) > 1 or args.executor != "local" or args.render):
+        raise MifkitError("--online-only tracks one source locally and writes only its .jsonl (no --render, "
+                          "which draws the offline rows)", key="--online-only")
     if len(specs) == 1 and args.executor == "local":
         return _track_one(args, specs[0], registry, pipeline, out_dir)
     return _track_many(args, specs, pipeline, out_dir)
@@ -337,8 +341,12 @@ def _track_one(args, spec: str, registry, pipeline, out_dir: Path) -> int:
                 online.flush()  # a frame's line is readable (tail -f the .part file) once it is tracked
 
             result = _track_source(source, detector, tracker, settings, write, not args.quiet)
-            atomic_write_text(result_path, format_results(result.rows))
-    print(_summary(pipeline.name, result, result_path))
+            if not settings.online_only:
+                atomic_write_text(result_path, format_results(result.rows))
+    if settings.online_only:
+        print(f"{pipeline.name}: {name}, {result.frames} frame(s) -> {online_path} (online output only)")
+    else:
+        print(_summary(pipeline.name, result, result_path))
     _report(pipeline.stages["motion"].name, [result], out_dir)
     if args.render and not result.interrupted:
         from mifkit.render import render_results
@@ -418,6 +426,9 @@ def register(subparsers) -> None:
                    help="how the detector's scores map onto the pipeline's thresholds (default: the pipeline's)")
     p.add_argument("--fps", type=float, help="frame rate, for sources that report none")
     p.add_argument("--max-frames", type=int, help="stop after this many frames (live sources)")
+    p.add_argument("--online-only", action="store_true",
+                   help="write only <name>.jsonl, the online output, and keep no rows for the offline <name>.txt: "
+                        "memory stays bounded on a camera or stream that runs for days")
     p.add_argument("--out", required=True, help="folder for <name>.txt (MOT rows) and <name>.jsonl (online output)")
     p.add_argument("--render", help="also draw the tracks into this video (.mp4) or folder of JPEG frames; "
                                     "for several sources a folder of <name>.mp4")

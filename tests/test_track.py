@@ -162,3 +162,23 @@ def test_ctrl_c_stops_cleanly_with_what_was_tracked_written(tmp_path):
     assert 4 <= len(online) <= 5
     assert (out / "clip.txt").is_file()
     assert not list(out.glob(".*.part"))  # no temporary file left
+
+
+def test_online_only_writes_the_same_online_output_and_no_rows_file(cli, tmp_path):
+    seq_dir = sequence()
+    name = read_seqinfo(seq_dir).name
+    video = make_video(seq_dir, tmp_path / f"{name}.mp4")
+    dets = write_formats(seq_dir, tmp_path / "dets")["mot"]
+    outputs = {}
+    for flag in ((), ("--online-only",)):
+        out = tmp_path / ("live" if flag else "full")
+        code, stdout, stderr = cli("track", video, "--detections", dets, "--pipeline", "mi", *flag,
+                                   "--out", out, "--quiet")
+        assert code == 0, stderr
+        outputs[flag] = (out / f"{name}.jsonl").read_bytes()
+        assert (out / f"{name}.txt").is_file() != bool(flag)
+    assert outputs[()] == outputs[("--online-only",)]
+    assert outputs[()].count(b"\n") == read_seqinfo(seq_dir).length
+    code, stdout, stderr = cli("track", video, "--detections", dets, "--online-only", "--render",
+                               tmp_path / "r.mp4", "--out", tmp_path / "bad", "--quiet")
+    assert code == 2 and "--online-only" in stderr and len(stderr.strip().splitlines()) == 1
