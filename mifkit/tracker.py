@@ -527,7 +527,7 @@ class Tracker:
             else:
                 block[:, 6] = np.where(rep_det >= 0, raw[rep_det] if len(raw) else 1.0, 1.0)
                 origin = rep_det if input_rows is None else np.where(rep_det >= 0, input_rows[rep_det], -1)
-            block.flags.writeable = False  # the caller gets views of it; `finish` concatenates copies
+            block.setflags(write=False)  # the caller gets views of it; `finish` concatenates copies
             if self.offline:
                 self._rows.append(block)
             confirmed = lifecycle.confirmed(view, frame)[rep_rows].nonzero()[0]
@@ -535,7 +535,7 @@ class Tracker:
                 tracks = Tracks(f, ids, block[:, 2:6], block[:, 6], origin)
             elif len(confirmed):
                 part = block[confirmed]  # a copy: read-only too, like every `Tracks` array from the tracker
-                part.flags.writeable = False
+                part.setflags(write=False)
                 tracks = Tracks(f, ids[confirmed], part[:, 2:6], part[:, 6], origin[confirmed])
         keep = lifecycle.keep(view, frame)
         if len(ended):
