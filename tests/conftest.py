@@ -87,3 +87,12 @@ def reid_memo(_reid_memo_store, monkeypatch):
     monkeypatch.setattr(ReidExtractor, "_forward", forward)  # for this test only
     counts["original"] = original
     return counts
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """A local Ray instance for the executor tests of a module (skipped without Ray)."""
+    ray = pytest.importorskip("ray", reason="Ray not installed (mifkit[tune]; scripts/setup.sh installs it)")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    yield ray
+    ray.shutdown()

@@ -133,3 +133,19 @@ def needs_shared(path: Path) -> Path:
     if not os.access(path, os.R_OK | (os.X_OK if path.is_dir() else 0)):
         pytest.fail(f"../shared exists but {path} is not readable")
     return path
+
+
+def small_mifnet_checkpoint(path: Path, seed: int) -> Path:
+    """A tiny MIFNet (with the visibility head) saved as a checkpoint, its BatchNorm running
+    statistics moved away from their initial values so that eval mode is not an identity."""
+    import torch
+
+    from mifkit.reid.checkpoint import save_checkpoint
+    from mifkit.reid.mifnet import MIFNet, MIFNetConfig
+
+    torch.manual_seed(seed)
+    model = MIFNet(MIFNetConfig(num_classes=3, widths=(8, 16, 16, 32), input_size=(64, 32), vis_channels=4,
+                                vis_hidden=8))
+    model.train()
+    model(torch.randn(6, 3, 64, 32))
+    return save_checkpoint(path, model.eval())

@@ -7,12 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from mifkit.errors import MifkitError
-from mifkit.reid.checkpoint import save_checkpoint
+from tests.helpers import small_mifnet_checkpoint
 from mifkit.reid.extract import ReidExtractor
-from mifkit.reid.mifnet import MIFNet, MIFNetConfig
 
 DATA = Path(__file__).parent / "data" / "reid"
 
@@ -22,12 +20,7 @@ pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 @pytest.fixture(scope="module")
 def small_ckpt(tmp_path_factory):
-    torch.manual_seed(0)
-    m = MIFNet(MIFNetConfig(num_classes=3, widths=(8, 16, 16, 32), input_size=(64, 32), vis_channels=4,
-                            vis_hidden=8))
-    m.train()
-    m(torch.randn(6, 3, 64, 32))
-    return save_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", m.eval())
+    return small_mifnet_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", seed=0)
 
 
 def frame_and_boxes():

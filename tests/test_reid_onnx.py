@@ -9,15 +9,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError
+from tests.helpers import small_mifnet_checkpoint
 from mifkit.plugins import build_registry
-from mifkit.reid.checkpoint import save_checkpoint
 from mifkit.reid.data import to_model_input
 from mifkit.reid.extract import ReidExtractor, to_model_array
-from mifkit.reid.mifnet import MIFNet, MIFNetConfig
 from mifkit_plugins.reid import OSNetReID, ReIDParams
 
 pytest.importorskip("onnxruntime")
@@ -29,12 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def small_ckpt(tmp_path_factory):
-    torch.manual_seed(1)
-    m = MIFNet(MIFNetConfig(num_classes=3, widths=(8, 16, 16, 32), input_size=(64, 32), vis_channels=4,
-                            vis_hidden=8))
-    m.train()
-    m(torch.randn(6, 3, 64, 32))  # BatchNorm running statistics away from their initial values
-    return save_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", m.eval())
+    return small_mifnet_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", seed=1)
 
 
 def frame_and_boxes():

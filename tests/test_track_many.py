@@ -103,14 +103,6 @@ def test_duplicate_names_and_bad_detections_exit_2_with_one_line(cli, clips, tmp
     assert not (tmp_path / "o").exists()  # nothing written on refusal
 
 
-@pytest.fixture(scope="module")
-def ray_cluster():
-    ray = pytest.importorskip("ray", reason="Ray not installed (mifkit[tune]; scripts/setup.sh installs it)")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    yield ray
-    ray.shutdown()
-
-
 def test_ray_executor_is_byte_identical_to_local(cli, clips, tmp_path, ray_cluster):
     videos, dets = clips
     assert track(cli, [videos], dets, tmp_path / "local")[0] == 0

@@ -141,14 +141,6 @@ def test_resume_continues_the_study_as_if_uninterrupted(cli, setup_files, tmp_pa
 # --------------------------------------------------------------------------- Ray
 
 
-@pytest.fixture(scope="module")
-def ray_cluster():
-    ray = pytest.importorskip("ray", reason="Ray not installed (mifkit[tune]; scripts/setup.sh installs it)")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    yield ray
-    ray.shutdown()
-
-
 def test_ray_executor_gives_the_same_trials_and_best(cli, setup_files, tmp_path, ray_cluster):
     base, space = setup_files
     assert cli(*tune_args(base, space, tmp_path / "local"))[0] == 0

@@ -225,40 +225,27 @@ class ReidExtractor:
     @torch.inference_mode()
     def embed_resized(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Embed crops already resized to the model input: (N, H, W, 3) uint8 BGR."""
-        n = crops.shape[0]
-        if self.session is not None:
-            return self._embed_onnx(crops)
+        forward = self._forward_onnx if self.session is not None else self._forward_numpy
+        n, bs = crops.shape[0], self.batch_size
+        if 0 < n <= bs and not (self.pad_last and n < bs):  # one batch as it is: no copy into the output
+            feats, vis = forward(crops)
+            return feats, (None if vis is None else vis.astype(np.float32, copy=False))
         feats = np.zeros((n, self.feature_dim), dtype=np.float32)
         vis = np.zeros(n, dtype=np.float32) if self.has_visibility else None
-        bs = self.batch_size
         for start in range(0, n, bs):
             chunk = crops[start:start + bs]
             m = chunk.shape[0]
             if self.pad_last and m < bs:
                 chunk = np.concatenate([chunk, np.zeros((bs - m,) + chunk.shape[1:], dtype=chunk.dtype)])
-            f, v = self._forward(chunk)
-            feats[start:start + m] = f[:m].cpu().numpy()
+            f, v = forward(chunk)
+            feats[start:start + m] = f[:m]
             if vis is not None and v is not None:
-                vis[start:start + m] = v[:m].float().cpu().numpy()
+                vis[start:start + m] = v[:m]
         return feats, vis
 
-    def _embed_onnx(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        n, bs = crops.shape[0], self.batch_size
-        if n <= bs and not (self.pad_last and n < bs):
-            feats, vis = self._forward_onnx(crops)
-            return feats, (None if vis is None else vis.astype(np.float32, copy=False))
-        out_f = np.zeros((n, self.feature_dim), dtype=np.float32)
-        out_v = np.zeros(n, dtype=np.float32) if self.has_visibility else None
-        for start in range(0, n, bs):
-            chunk = crops[start:start + bs]
-            m = chunk.shape[0]
-            if self.pad_last and m < bs:
-                chunk = np.concatenate([chunk, np.zeros((bs - m,) + chunk.shape[1:], dtype=chunk.dtype)])
-            f, v = self._forward_onnx(chunk)
-            out_f[start:start + m] = f[:m]
-            if out_v is not None and v is not None:
-                out_v[start:start + m] = v[:m]
-        return out_f, out_v
+    def _forward_numpy(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        f, v = self._forward(batch)
+        return f.cpu().numpy(), (None if v is None else v.float().cpu().numpy())
 
     def resize(self, crops: list[np.ndarray]) -> np.ndarray:
         h, w = self.input_size
