@@ -149,3 +149,13 @@ def small_mifnet_checkpoint(path: Path, seed: int) -> Path:
     model.train()
     model(torch.randn(6, 3, 64, 32))
     return save_checkpoint(path, model.eval())
+
+
+def reid_frame_and_boxes():
+    """(BGR frame, (N, 4) boxes) of the ReID extraction fixture: a half-size MOT frame and its people."""
+    import cv2
+    import numpy as np
+
+    folder = Path(__file__).parent / "data" / "reid"
+    return cv2.imread(str(folder / "frame_000001_half.jpg")), \
+        np.loadtxt(folder / "frame_boxes.txt", delimiter=",").reshape(-1, 4)

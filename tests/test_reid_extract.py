@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
 from mifkit.errors import MifkitError
-from tests.helpers import small_mifnet_checkpoint
+from tests.helpers import reid_frame_and_boxes, small_mifnet_checkpoint
 from mifkit.reid.extract import ReidExtractor
 
 DATA = Path(__file__).parent / "data" / "reid"
@@ -23,10 +22,7 @@ def small_ckpt(tmp_path_factory):
     return small_mifnet_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", seed=0)
 
 
-def frame_and_boxes():
-    frame = cv2.imread(str(DATA / "frame_000001_half.jpg"))
-    boxes = np.loadtxt(DATA / "frame_boxes.txt", delimiter=",").reshape(-1, 4)
-    return frame, boxes
+frame_and_boxes = reid_frame_and_boxes
 
 
 def test_boxes_partly_outside_and_degenerate(small_ckpt):

@@ -6,13 +6,12 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError
-from tests.helpers import small_mifnet_checkpoint
+from tests.helpers import reid_frame_and_boxes, small_mifnet_checkpoint
 from mifkit.plugins import build_registry
 from mifkit.reid.data import to_model_input
 from mifkit.reid.extract import ReidExtractor, to_model_array
@@ -30,10 +29,7 @@ def small_ckpt(tmp_path_factory):
     return small_mifnet_checkpoint(tmp_path_factory.mktemp("ck") / "small.pt", seed=1)
 
 
-def frame_and_boxes():
-    frame = cv2.imread(str(DATA / "frame_000001_half.jpg"))
-    boxes = np.loadtxt(DATA / "frame_boxes.txt", delimiter=",").reshape(-1, 4)
-    return frame, boxes
+frame_and_boxes = reid_frame_and_boxes
 
 
 def _cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
