@@ -504,3 +504,40 @@ def test_an_ini_line_without_a_value_is_a_located_error(tmp_path):
     ini = seq / "seqinfo.ini"
     ini.write_text(ini.read_text(encoding="utf-8") + "novalue\n", encoding="utf-8")  # configparser: no lineno
     assert error_of(read_seqinfo, seq) == f"{ini}: not a valid ini file: ParsingError"
+
+
+def _path_of_bytes(root: Path, total: int) -> Path:
+    """A path under root whose absolute form is exactly `total` bytes, every part under 255 bytes."""
+    path = Path(os.path.abspath(root))
+    while len(os.fsencode(path)) < total:
+        room = total - len(os.fsencode(path)) - 1  # one byte for the separator
+        path = path / ("d" * min(200, room) if room > 0 else "d")
+    assert len(os.fsencode(path)) == total
+    return path
+
+
+def test_output_path_length_limit_is_4000_bytes_inclusive(tmp_path):
+    at_limit = _path_of_bytes(tmp_path, 4000)
+    assert paths.check_output_dir(at_limit) == at_limit
+    over = _path_of_bytes(tmp_path, 4001)
+    assert error_of(paths.check_output_dir, over) == "--out: output path is too long"
+
+
+def test_short_keeps_120_characters_and_cuts_121():
+    assert paths._short(Path("a" * 120)) == "a" * 120
+    assert paths._short(Path("a" * 121)) == "a" * 117 + "..."
+    # in a message: 34 + 86 characters, the 86 three-byte characters one 258-byte part
+    exact = Path("a" * 33) / ("\u20ac" * 86)
+    assert len(str(exact)) == 120
+    assert error_of(paths.check_output_dir, exact) == \
+        f"{exact}: --out: a component of the output path is longer than 255 bytes"
+
+
+def test_an_unreadable_first_image_names_the_image_and_the_error(tmp_path):
+    images = tmp_path / "img1"
+    images.mkdir()
+    bad = images / "000001.jpg"
+    bad.write_bytes(b"not an image")
+    seq = SequenceInfo(name="S", frame_rate=25.0, length=1, width=64, height=48, image_dir=images)
+    from mifkit.io.mot import check_image_size
+    assert error_of(check_image_size, seq) == f"{bad}: cannot read image: UnidentifiedImageError"
