@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import mifkit_plugins.blocking as blocking
 from test_blocking import boxes_array, dets, integral_stage, iou_stage, make_frame, pairs, ref_integral, ref_iou
 
 
@@ -51,3 +52,31 @@ def test_unknown_frame_size_and_no_finite_detection_gives_no_candidates():
     for stage in (integral_stage(frame=frame), iou_stage(frame=frame)):
         got = stage.candidates(boxes_array([[1.0, 2.0, 3.0, 4.0]]), dets(nan), frame)
         assert pairs(got) == set() and (got.n_tracks, got.n_dets) == (1, 2)
+
+
+def test_grid_extent_takes_each_known_side_and_the_finite_boxes_extent_for_the_other():
+    dx2 = np.array([32.0, 318.0, 620.0, 900.0])
+    dy2 = np.array([66.0, 270.0, 80.0, np.nan])  # the last box has a finite x2 but no y2: not in the extent
+    assert blocking._grid_extent(make_frame(640, 0), dx2, dy2) == (640.0, 270.0)
+    assert blocking._grid_extent(make_frame(0, 480), dx2, dy2) == (620.0, 480.0)
+    assert blocking._grid_extent(make_frame(0, 0), dx2, dy2) == (620.0, 270.0)
+    # a side of exactly 1 pixel is known, not unknown
+    assert blocking._grid_extent(make_frame(1, 0), dx2, dy2) == (1.0, 270.0)
+    assert blocking._grid_extent(make_frame(0, 1), dx2, dy2) == (620.0, 1.0)
+    # detections spanning 1.5 pixels: the extent itself, not rounded up to 2
+    assert blocking._grid_extent(make_frame(0, 0), np.array([1.5]), np.array([1.25])) == (1.5, 1.25)
+
+
+def test_a_known_width_with_unknown_height_keeps_the_frame_grid_not_the_detections():
+    # 16 cells over 640 px are 40 px wide, over the detections' 620 px 38.75 px: the track at x 39-39.5 shares
+    # cell 0 with the detection at x 38-38.5 only on the frame's grid (likewise for the height, 8 cells).
+    tracks = [[39.0, 10.0, 39.5, 20.0], [10.0, 60.5, 20.0, 61.0]]
+    detections = [[38.0, 10.0, 38.5, 20.0], [10.0, 59.0, 20.0, 59.5], [600.0, 400.0, 620.0, 470.0]]
+    for width, height, grid in ((640, 0, (640, 470)), (0, 480, (620, 480))):
+        frame = make_frame(width, height)
+        want = ref_integral(tracks, detections, 0.0, 0.0, 16, 8, *grid)
+        other = ref_integral(tracks, detections, 0.0, 0.0, 16, 8, 620, 470)
+        assert want != other  # the boxes tell the two grids apart
+        got = integral_stage(cells_x=16, cells_y=8, frame=frame).candidates(boxes_array(tracks), dets(detections),
+                                                                          frame)
+        assert pairs(got) == want, (width, height)
