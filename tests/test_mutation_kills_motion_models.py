@@ -87,3 +87,54 @@ def test_a_step_other_than_dt_moves_by_that_step_in_both_backends():
         np.testing.assert_allclose(new_mean, expected, rtol=1e-12)
         np.testing.assert_allclose(new_cov, kf.predict(mean_f, cov_f, transition(step))[1], rtol=1e-12)
     assert not np.allclose(transition(0.4), kf.F)
+
+
+def test_similarity_scale_reads_the_linear_part_not_the_translation():
+    from mifkit_plugins.motion.kalman_core import similarity_scale
+    c, s = 2.0 * np.cos(0.5), 2.0 * np.sin(0.5)
+    assert similarity_scale(np.array([[c, -s, 7.0], [s, c, -3.0], [0, 0, 1]])) == pytest.approx(2.0, abs=1e-12)
+    # a shear whose translation a02 happens to equal -a10: not a similarity
+    assert similarity_scale(np.array([[1.0, 0.3, -0.2], [0.2, 1.0, 4.0], [0, 0, 1]])) is None
+
+
+def test_intension_at_a_warp_vector_of_norm_one_and_zero_and_an_unknown_mode():
+    from mifkit_plugins.motion.warp import intension
+    one = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # |W| = 1 exactly: Ic = 1 - 1 / sqrt(2)
+    assert intension(one, "pixels") == 1.0 - 1.0 / np.sqrt(2.0)
+    assert intension(np.zeros((2, 3)), "pixels") == 1.0  # no warp vector at all: orthogonal to R by convention
+    with pytest.raises(ValueError) as info:
+        intension(WARP, "metres")
+    assert str(info.value) == "unknown translation scaling 'metres'"
+
+
+def _ego(**kwargs):
+    from mifkit_plugins.motion.boxes import EgoMotion, EgoParams
+    return EgoMotion(EgoParams(**kwargs), SequenceInfo("S", 30.0, 10, 640, 480))
+
+
+def test_solve_boxes_against_the_closed_form_for_horizontal_epipolar_lines():
+    # F maps (x, y) to the line -y' + y + c = 0 (normal (0, -1), already of unit length): the corners move down
+    # by c. x stays; y1', y2' shift by d minimising 4 (d - c)^2 + 2 stay d^2 (the shape term is 0 at
+    # equal shifts), d = 2c / (2 + stay). A scale on F changes nothing: the lines are normalised.
+    c, stay = 6.0, 0.01
+    F = 7.5 * np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, c]])
+    boxes = np.array([[10.0, 100.0, 20.0, 200.0], [300.0, 50.0, 380.0, 90.0]])
+    d = 2.0 * c / (2.0 + stay)
+    np.testing.assert_allclose(_ego(stay_weight=stay).solve_boxes(boxes, F), boxes + [0.0, d, 0.0, d], atol=1e-9)
+
+
+def test_solve_boxes_keeps_the_old_box_where_the_solution_is_degenerate():
+    shift = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 6.0]])  # y' = y + 6
+    d = 12.0 / 2.01
+    boxes = np.array([[10.0, 100.0, 20.0, 200.0],  # x2 below y1: an ordinary box, it moves
+                      [50.0, 50.0, 50.0, 90.0],  # zero width: x2' = x1', kept
+                      [30.0, 100.0, 70.0, 100.0],  # zero height: y2' = y1', kept
+                      [np.nan, 1.0, 2.0, 3.0]])  # no finite solution: kept (NaN), the others still move
+    # without the shape term the normal equations are diagonal: equal corners solve to bitwise equal sides
+    out = _ego(shape_weight=0.0).solve_boxes(boxes, shift)
+    np.testing.assert_allclose(out[0], boxes[0] + [0.0, d, 0.0, d], atol=1e-9)
+    np.testing.assert_array_equal(out[1:], boxes[1:])
+    # lines x' = 300 - x with no shape term: x1' and x2' cross (only x is degenerate), so the box stays
+    mirror = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.0, -300.0]])
+    flipped = np.array([[100.0, 100.0, 120.0, 200.0]])
+    np.testing.assert_array_equal(_ego(shape_weight=0.0).solve_boxes(flipped, mirror), flipped)
