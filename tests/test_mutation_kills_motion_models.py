@@ -138,3 +138,67 @@ def test_solve_boxes_keeps_the_old_box_where_the_solution_is_degenerate():
     mirror = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [1.0, 0.0, -300.0]])
     flipped = np.array([[100.0, 100.0, 120.0, 200.0]])
     np.testing.assert_array_equal(_ego(shape_weight=0.0).solve_boxes(flipped, mirror), flipped)
+
+
+class _FakeCv2:
+    """Stand-in for cv2 in `EgoMotion.fundamental`: N corners, `tracked` of them followed, `inliers` of them
+    RANSAC inliers, and a record of the arguments, so each check's boundary is set exactly (OpenCV's own
+    results on rendered images only reach them by chance)."""
+
+    FM_RANSAC = 8
+
+    def __init__(self, n=20, tracked=20, inliers=20, F_shape=(3, 3)):
+        self.n, self.tracked, self.inliers, self.F_shape = n, tracked, inliers, F_shape
+        self.calls = {}
+
+    def goodFeaturesToTrack(self, image, maxCorners, qualityLevel, minDistance, blockSize=3):  # noqa: N802, N803
+        self.calls["gftt"] = (maxCorners, qualityLevel, minDistance, blockSize)
+        return np.arange(2 * self.n, dtype=np.float32).reshape(-1, 1, 2)
+
+    def calcOpticalFlowPyrLK(self, prev, cur, pts, nxt):  # noqa: N802
+        status = (np.arange(len(pts)) < self.tracked).astype(np.uint8).reshape(-1, 1)
+        return pts + np.float32(1.0), status, None
+
+    def findFundamentalMat(self, p0, p1, method, threshold, confidence=0.99):  # noqa: N802
+        self.calls["fm"] = (p0, p1, method, threshold, confidence)
+        mask = (np.arange(len(p0)) < self.inliers).astype(np.uint8).reshape(-1, 1)
+        return (None if self.F_shape is None else np.ones(self.F_shape)), mask
+
+
+def _fundamental_with(monkeypatch, fake, **params):
+    import mifkit_plugins.motion.boxes as boxes_module
+    monkeypatch.setattr(boxes_module, "cv2", fake)
+    ego = _ego(**params)
+    gray = np.zeros((8, 8), np.uint8)
+    first, second = ego.fundamental(gray, gray), ego.fundamental(gray, gray)  # twice: the counters add up
+    assert (first is None) == (second is None)
+    return first, (ego.estimates, ego.failures)
+
+
+@pytest.mark.parametrize("counts, ok", [
+    (dict(n=20), True),  # exactly min_inliers corners, all followed, all inliers: enough
+    (dict(n=19, tracked=19, inliers=19), False),  # one corner short
+    (dict(tracked=19), False),  # one followed corner short
+    (dict(inliers=19), False),  # one inlier short
+    (dict(F_shape=(9, 3)), False),  # three solutions (7-point): not one F
+    (dict(F_shape=None), False),  # no F
+])
+def test_fundamental_min_inliers_boundaries_and_failure_count(monkeypatch, counts, ok):
+    fake = _FakeCv2(**counts)
+    F, counted = _fundamental_with(monkeypatch, fake, min_inliers=20)
+    assert (F is not None) == ok
+    assert counted == (2, 0 if ok else 2)
+
+
+def test_fundamental_passes_its_parameters_and_scales_points_by_pixel_centres(monkeypatch):
+    fake = _FakeCv2(n=10, tracked=10, inliers=10)
+    _fundamental_with(monkeypatch, fake, min_inliers=8, downscale=2, max_corners=77, quality_level=0.05,
+                      min_distance=3.0, ransac_threshold=1.5)
+    assert fake.calls["gftt"] == (77, 0.05, 3.0, 3)
+    p0, p1, method, threshold, confidence = fake.calls["fm"]
+    assert (method, threshold, confidence) == (_FakeCv2.FM_RANSAC, 1.5, 0.99)
+    working = np.arange(20, dtype=np.float64).reshape(-1, 2)
+    # a working pixel's centre (u + 0.5) is full-resolution pixel centre 2 (u + 0.5) - 0.5
+    np.testing.assert_array_equal(p0, 2.0 * working + 0.5)
+    np.testing.assert_array_equal(p1, 2.0 * (working + 1.0) + 0.5)
+    assert p0.dtype == np.float64 and p1.dtype == np.float64
