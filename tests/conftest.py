@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from mifkit.cli import main
@@ -57,6 +58,7 @@ def reid_memo(_reid_memo_store, monkeypatch):
     from mifkit.reid.extract import ReidExtractor
 
     original = ReidExtractor._forward
+    original_onnx = ReidExtractor._forward_onnx
     by_model, fingerprints, counts = _reid_memo_store
 
     def fingerprint(model: torch.nn.Module) -> bytes:
@@ -71,21 +73,26 @@ def reid_memo(_reid_memo_store, monkeypatch):
             known = fingerprints[model] = (state, digest.digest())
         return known[1]
 
-    def forward(self, batch):
-        key = (fingerprint(self.model), str(self.device), batch.shape, batch.dtype.str,
-               hashlib.sha1(batch.tobytes()).digest())
-        memo = by_model.setdefault(self.model, {})
-        if key in memo:
-            counts["hits"] += 1
-            emb, vis = memo[key]
-            return emb.clone(), (None if vis is None else vis.clone())
-        counts["misses"] += 1
-        emb, vis = original(self, batch)
-        memo[key] = (emb.clone(), None if vis is None else vis.clone())
-        return emb, vis
+    def remembered(method, backend: str, copy):
+        def forward(self, batch):
+            # the onnxruntime session is exported from self.model at construction, so the model's
+            # weights identify what both backends compute
+            key = (backend, fingerprint(self.model), str(self.device), batch.shape, batch.dtype.str,
+                   hashlib.sha1(batch.tobytes()).digest())
+            memo = by_model.setdefault(self.model, {})
+            if key in memo:
+                counts["hits"] += 1
+                emb, vis = memo[key]
+                return copy(emb), (None if vis is None else copy(vis))
+            counts["misses"] += 1
+            emb, vis = method(self, batch)
+            memo[key] = (copy(emb), None if vis is None else copy(vis))
+            return emb, vis
+        return forward
 
-    monkeypatch.setattr(ReidExtractor, "_forward", forward)  # for this test only
-    counts["original"] = original
+    monkeypatch.setattr(ReidExtractor, "_forward", remembered(original, "torch", lambda t: t.clone()))
+    monkeypatch.setattr(ReidExtractor, "_forward_onnx", remembered(original_onnx, "onnxruntime", np.copy))
+    counts["original"], counts["original_onnx"] = original, original_onnx
     return counts
 
 

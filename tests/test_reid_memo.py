@@ -29,3 +29,22 @@ def test_reid_memo_is_exact(reid_memo, torch_one_thread):
         next(extractor.model.parameters()).mul_(0.5)
     halved, _ = extractor.embed_resized(crops)
     assert reid_memo["misses"] == misses + 3 and not np.array_equal(halved, first)
+
+
+def test_reid_memo_is_exact_for_the_onnxruntime_backend(reid_memo, torch_one_thread):
+    extractor = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
+    rng = np.random.default_rng(4)
+    crops = rng.integers(0, 256, size=(3, *extractor.input_size, 3), dtype=np.uint8)
+    hits, misses = reid_memo["hits"], reid_memo["misses"]
+    first, _ = extractor.embed_resized(crops)
+    again, _ = extractor.embed_resized(crops)
+    assert (reid_memo["hits"], reid_memo["misses"]) == (hits + 1, misses + 1)
+    direct = reid_memo["original_onnx"](extractor, crops)[0]
+    np.testing.assert_array_equal(first, direct)
+    np.testing.assert_array_equal(again, direct)
+    first[:] = 0  # the caller's array is its own: the memo keeps a copy
+    np.testing.assert_array_equal(extractor.embed_resized(crops)[0], direct)
+    other = crops.copy()
+    other[1, 2, 3, 0] ^= 1
+    changed, _ = extractor.embed_resized(other)
+    assert reid_memo["misses"] == misses + 2 and not np.array_equal(changed[1], direct[1])
