@@ -93,7 +93,7 @@ def cmd_show(args) -> int:
 def cmd_run(args) -> int:
     from mifkit.config import resolve_pipeline
     from mifkit.io.paths import check_output_dir
-    from mifkit.runner import RunOptions, run, timing_table
+    from mifkit.runner import RunOptions, print_stats, run, timing_table
 
     registry = _registry()
     pipeline = resolve_pipeline(args.pipeline, registry, args.set)
@@ -112,12 +112,7 @@ def cmd_run(args) -> int:
     write_run_record(Path(args.out), show_text(pipeline, args.pipeline, args.set), results)
     print(f"{pipeline.name}: {len(results)} sequence(s) -> {args.out}")
     print(timing_table(results))
-    stats: dict[str, float] = {}
-    for r in results:
-        for k, v in r.stats.items():
-            stats[k] = stats.get(k, 0) + v
-    for k in sorted(stats):
-        print(f"{k}: {stats[k]}")
+    stats = print_stats(r.stats for r in results)
     if stats.get("camera_motion.static_assumed"):
         print(f"notice: {stats['camera_motion.static_assumed']} sequence(s) had no camera motion (camera stage "
               f"'none', no --camera-motion file): static camera assumed (identity warps, Ic = 0)", file=sys.stderr)

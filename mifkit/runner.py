@@ -231,6 +231,18 @@ def run(pipeline: Pipeline, registry: Registry, data: Path, out_dir: Path, optio
     return results
 
 
+def print_stats(stats_per_run) -> dict[str, float | int]:
+    """The stage counters of several runs added up and printed one per line, sorted; returned too
+    (the callers add notices for some of them)."""
+    total: dict[str, float | int] = {}
+    for stats in stats_per_run:
+        for k, v in stats.items():
+            total[k] = total.get(k, 0) + v
+    for k in sorted(total):
+        print(f"{k}: {total[k]}")
+    return total
+
+
 def timing_table(results: list[SequenceResult]) -> str:
     """ms/frame of each stage and the frame loop's frames/s, over all sequences."""
     frames = sum(r.frames for r in results)

@@ -279,15 +279,10 @@ def _preflight(specs: list[str]) -> list[tuple[str, str]]:
 # ---------------------------------------------------------------------------------------------- command
 
 def _report(pipeline_name: str, results: list[SourceResult], out_dir: Path) -> dict[str, float | int]:
-    from mifkit.runner import SequenceResult, timing_table
+    from mifkit.runner import SequenceResult, print_stats, timing_table
 
     print(timing_table([SequenceResult(r.name, r.rows, r.frames, r.loop_seconds, r.stage_seconds) for r in results]))
-    stats: dict[str, float | int] = {}
-    for r in results:
-        for k, v in r.stats.items():
-            stats[k] = stats.get(k, 0) + v
-    for k in sorted(stats):
-        print(f"{k}: {stats[k]}")
+    stats = print_stats(r.stats for r in results)
     if stats.get("camera.identity_warps"):
         print(f"notice: motion stage '{pipeline_name}' uses camera motion, but the pipeline has "
               f"no camera stage: a static camera was assumed (--set camera.use=ecc estimates it from the frames)",
