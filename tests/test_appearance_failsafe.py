@@ -234,7 +234,7 @@ def _track(pipeline, overrides, frames=15):
     return tracker.finish()
 
 
-def test_off_is_eq13_full_trust_matches_it_and_zero_trust_is_mift_mi(monkeypatch):
+def test_off_is_eq13_full_trust_matches_it_and_zero_trust_is_mift_mi(monkeypatch, reid_memo):
     """Off (every trust_* null) never takes the trust path; trust 1 everywhere (a 0.000001 px height
     floor) gives the same tracks as Eq. 13; trust 0 everywhere (a floor taller than any person)
     gives exactly mift_mi's tracks, the fail-safe's worst case."""
