@@ -46,24 +46,30 @@ def low_score_round(problem: AssociationInput, iou: np.ndarray, pair_high: np.nd
     return solve_checked(t_idx[sel], c.det_idx[sel], 1.0 - iou[sel], 1.0 - min_iou)
 
 
-def close_rivals(group: np.ndarray, cost: np.ndarray, margin: float) -> np.ndarray:
-    """(P,) bool: pairs whose group (a detection, or a track) has two or more pairs and whose cost is
-    within `margin` of the group's cheapest, when the group's second cheapest is within `margin` too.
-    Those are the pairs that motion alone cannot tell apart."""
-    out = np.zeros(len(group), dtype=bool)
-    if len(group) < 2:
-        return out
+def group_gaps(group: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pair: the cheapest cost of its group (the pairs of one detection, or of one track) and the
+    gap from it to the group's second cheapest (inf for a group of one pair)."""
     order = np.lexsort((cost, group))
     g, c = group[order], cost[order]
     first = np.ones(len(g), dtype=bool)
     first[1:] = g[1:] != g[:-1]
     starts = first.nonzero()[0]
-    best = c[starts][np.cumsum(first) - 1]  # each pair's group minimum
-    second = np.full(len(starts), np.inf)
-    has_two = np.zeros(len(starts), dtype=bool)
     ends = np.append(starts[1:], len(g))
-    has_two[ends - starts >= 2] = True
-    second[has_two] = c[starts[has_two] + 1]
-    contested = (has_two & (second - c[starts] < margin))[np.cumsum(first) - 1]
-    out[order] = contested & (c - best < margin)
-    return out
+    gap = np.full(len(starts), np.inf)
+    two = ends - starts >= 2
+    gap[two] = c[starts[two] + 1] - c[starts[two]]
+    which = np.cumsum(first) - 1
+    best, pair_gap = np.empty(len(g)), np.empty(len(g))
+    best[order] = c[starts][which]
+    pair_gap[order] = gap[which]
+    return best, pair_gap
+
+
+def close_rivals(group: np.ndarray, cost: np.ndarray, margin: float) -> np.ndarray:
+    """(P,) bool: pairs whose group (a detection, or a track) has two or more pairs and whose cost is
+    within `margin` of the group's cheapest, when the group's second cheapest is within `margin` too.
+    Those are the pairs that motion alone cannot tell apart."""
+    if len(group) < 2:
+        return np.zeros(len(group), dtype=bool)
+    best, gap = group_gaps(group, cost)
+    return (gap < margin) & (cost - best < margin)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mifkit.association_rounds import group_gaps
 from mifkit.stages import TrackColumns
 
 
@@ -82,20 +83,10 @@ def group_margin(group: np.ndarray, dist: np.ndarray, eligible: np.ndarray) -> n
     sel = eligible.nonzero()[0]
     if len(sel) < 2:
         return out
-    g, d = group[sel], dist[sel]
-    order = np.lexsort((d, g))
-    g, d = g[order], d[order]
-    first = np.ones(len(g), dtype=bool)
-    first[1:] = g[1:] != g[:-1]
-    starts = first.nonzero()[0]
-    ends = np.append(starts[1:], len(g))
-    margin = np.full(len(starts), np.inf)
-    two = ends - starts >= 2
-    margin[two] = d[starts[two] + 1] - d[starts[two]]
+    _, gap = group_gaps(group[sel], dist[sel])
     # every pair of the group (eligible or not) gets its group's margin
-    n_groups = int(group.max()) + 1
-    per_group = np.full(n_groups, np.inf)
-    per_group[g[starts]] = margin
+    per_group = np.full(int(group.max()) + 1, np.inf)
+    per_group[group[sel]] = gap
     return per_group[group]
 
 

@@ -207,7 +207,7 @@ class MiftAssociation(AssociationStage[MiftParams]):
                 cost = w * d_m + (1.0 - w) * d_a
                 allowed &= d_a <= p.appearance_gate
             else:  # detections not embedded (unambiguous by motion): motion alone
-                cost = np.where(known, w * d_m + (1.0 - w) * np.where(known, d_a, 0.0), d_m)
+                cost = np.where(known, w * d_m + (1.0 - w) * d_a, d_m)  # NaN rows are not taken
                 allowed &= ~known | (d_a <= p.appearance_gate)
         else:
             cost = d_m
