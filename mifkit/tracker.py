@@ -554,10 +554,8 @@ def _no_tracks(frame: int) -> Tracks:
     return Tracks(frame, *_NONE)
 
 
-def _loader(image: ImageInput, seq: SequenceInfo) -> Callable[[int], np.ndarray] | None:
+def _loader(image: np.ndarray | Callable[[], np.ndarray], seq: SequenceInfo) -> Callable[[int], np.ndarray]:
     """The frame's image for `Frame`, checked against the stream's frame size when it is decoded."""
-    if image is None:
-        return None
 
     def checked(array) -> np.ndarray:
         if not isinstance(array, np.ndarray) or array.ndim != 3 or array.shape[2] != 3 or array.dtype != np.uint8:
