@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -96,10 +98,73 @@ def reid_memo(_reid_memo_store, monkeypatch):
     return counts
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def ray_cluster():
-    """A local Ray instance for the executor tests of a module (skipped without Ray)."""
+    """A local Ray instance, started by the first test that asks for it and shut down after the last
+    of a consecutive run of such tests (`pytest_runtest_teardown`): the Ray tests of every module
+    carry `xdist_group("ray")`, so with `--dist loadgroup` one worker runs them one after another on
+    one instance, and no later test forks a process with Ray's threads alive."""
     ray = pytest.importorskip("ray", reason="Ray not installed (mifkit[tune]; scripts/setup.sh installs it)")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    if not ray.is_initialized():
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     yield ray
-    ray.shutdown()
+
+
+def pytest_runtest_teardown(item, nextitem):
+    if "ray_cluster" in getattr(item, "fixturenames", ()) and \
+            (nextitem is None or "ray_cluster" not in getattr(nextitem, "fixturenames", ())):
+        ray = sys.modules.get("ray")
+        if ray is not None and ray.is_initialized():
+            ray.shutdown()
+
+
+@pytest.fixture(scope="session")
+def _ecc_memo_store():
+    return {}, {"hits": 0, "misses": 0}
+
+
+@pytest.fixture
+def ecc_memo(_ecc_memo_store, monkeypatch):
+    """ECC alignments remembered across the session, keyed by the estimator's settings and the exact
+    working images and masks: the byte-identity and regression tests align the same frames for
+    several pipelines, and for the Tracker and `mifkit run`. `_align` is a pure function of those
+    (its counters and last correlation are replayed), which tests/test_reid_memo.py checks."""
+    import hashlib
+
+    from mifkit_plugins.camera import EccCameraMotion
+
+    original = EccCameraMotion._align
+    memo, counts = _ecc_memo_store
+
+    def digest(a) -> bytes:
+        if a is None:
+            return b""
+        return hashlib.sha1(np.ascontiguousarray(a).tobytes()).digest() + str(a.shape).encode()
+
+    def align(self, prev, prev_mask, small, mask):
+        key = (self.warp_mode, self.max_iter, self.eps, self.gauss_filt_size, self.min_correlation,
+               self.effective_downscale, self._full_shape,
+               digest(prev), digest(prev_mask), digest(small), digest(mask))
+        if key in memo:
+            counts["hits"] += 1
+            result, failed, correlation = memo[key]
+        else:
+            counts["misses"] += 1
+            before = self.failures
+            result = original(self, prev, prev_mask, small, mask)
+            failed, correlation = self.failures - before, self.last_correlation
+            memo[key] = (None if result is None else result.copy(), failed, correlation)
+            return result
+        self.failures += failed
+        self.last_correlation = correlation
+        return None if result is None else result.copy()
+
+    monkeypatch.setattr(EccCameraMotion, "_align", align)
+    counts["original"] = original
+    return counts
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked `heavy` first (a stable sort, the same order on every xdist worker): started last,
+    one of them kept one worker busy for its 20 s while the other had finished."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)

@@ -21,7 +21,8 @@ from mifkit.stages import Frame, RefineStage, SequenceInfo
 from mifkit.tracker import Tracker
 from mifkit_plugins.refine import OnnxRefine, OnnxRefineParams, RefinePolicyParams
 
-pytestmark = pytest.mark.usefixtures("torch_one_thread")
+# one worker builds the module's trained head (`trained`) once, not each worker that runs a test of it
+pytestmark = [pytest.mark.usefixtures("torch_one_thread"), pytest.mark.xdist_group("refine")]
 
 
 # ----------------------------------------------------------------------------- head geometry

@@ -34,8 +34,9 @@ def test_every_shipped_pipeline_has_recorded_values():
         {p.relative_to(REGRESSION_FILE.parents[1]).as_posix() for p in (REGRESSION_FILE.parents[1] / "pipelines").glob("*.yaml")}
 
 
+@pytest.mark.xdist_group("tud")
 @pytest.mark.parametrize("name", sorted(RECORDED))
-def test_output_matches_the_recorded_values(name, workdir, reid_memo):
+def test_output_matches_the_recorded_values(name, workdir, reid_memo, ecc_memo):
     old = RECORDED[name]
     new = run_case(old, workdir, workdir / "out" / name.replace("/", "__"))
     for key in SCORE_KEYS:

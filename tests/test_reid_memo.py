@@ -1,5 +1,5 @@
-"""The tests' ReID memo (tests/conftest.py `reid_memo`) gives exactly what the model gives: the
-byte-identity and regression tests rely on it to skip repeated forward passes."""
+"""The tests' memos (tests/conftest.py `reid_memo`, `ecc_memo`) give exactly what the model and the
+ECC alignment give: the byte-identity and regression tests rely on them to skip repeated work."""
 
 from __future__ import annotations
 
@@ -48,3 +48,32 @@ def test_reid_memo_is_exact_for_the_onnxruntime_backend(reid_memo, torch_one_thr
     other[1, 2, 3, 0] ^= 1
     changed, _ = extractor.embed_resized(other)
     assert reid_memo["misses"] == misses + 2 and not np.array_equal(changed[1], direct[1])
+
+
+def test_ecc_memo_is_exact(ecc_memo):
+    import cv2
+
+    from mifkit_plugins.camera import EccCameraMotion
+    from tests.helpers import TUD_CAMPUS
+
+    frames = [cv2.imread(str(TUD_CAMPUS / "img1" / f"{i:06d}.jpg")) for i in range(1, 7)]
+    frames.insert(3, np.zeros_like(frames[0]))  # a blank frame: ECC fails there and the count says so
+    boxes = np.array([[100.0, 100.0, 160.0, 260.0]])
+
+    def run(align_with_memo: bool) -> tuple[list[np.ndarray], int]:
+        ecc = EccCameraMotion(min_correlation=0.7)
+        if not align_with_memo:  # the original method, bypassing the patched one
+            ecc._align = ecc_memo["original"].__get__(ecc)
+        return [ecc.estimate(f, boxes) for f in frames], ecc.failures
+
+    fresh, fresh_failures = run(False)
+    misses = ecc_memo["misses"]
+    first, first_failures = run(True)
+    hits = ecc_memo["hits"]
+    again, again_failures = run(True)
+    assert ecc_memo["hits"] == hits + len(frames) - 1 and ecc_memo["misses"] <= misses + len(frames) - 1
+    assert fresh_failures == first_failures == again_failures >= 1
+    for a, b, c in zip(fresh, first, again):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    assert any(not np.allclose(w, np.eye(2, 3)) for w in fresh)  # real motion was estimated

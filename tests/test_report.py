@@ -61,17 +61,17 @@ def _browse(page: Path, tmp: Path) -> tuple[dict, np.ndarray, str]:
     checked.write_text(html.replace("<head>", "<head>" + CHECK_SCRIPT, 1), encoding="utf-8")
     common = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
               "--disable-extensions", "--enable-logging=stderr", "--v=0", f"--user-data-dir={tmp / 'profile'}"]
-    dom = subprocess.run([*common, "--virtual-time-budget=10000", "--dump-dom", checked.as_uri()],
+    shot = tmp / "shot.png"
+    # one launch does both: the DOM after the check script ran, and a screenshot of the page
+    dom = subprocess.run([*common, "--virtual-time-budget=10000", "--window-size=1280,2000",
+                          f"--screenshot={shot}", "--dump-dom", checked.as_uri()],
                          capture_output=True, text=True, timeout=120)
     match = re.search(r'<pre id="mifkit-check">(.*?)</pre>', dom.stdout, re.S)
     assert match, dom.stderr[-2000:]
     check = json.loads(match.group(1).replace("&quot;", '"').replace("&amp;", "&"))
-    shot = tmp / "shot.png"
-    run = subprocess.run([*common, "--window-size=1280,2000", f"--screenshot={shot}", page.as_uri()],
-                         capture_output=True, text=True, timeout=120)
     image = cv2.imread(str(shot))
-    assert image is not None, run.stderr[-2000:]
-    return check, image, dom.stderr + run.stderr
+    assert image is not None, dom.stderr[-2000:]
+    return check, image, dom.stderr
 
 
 class _Tables(HTMLParser):
@@ -187,6 +187,7 @@ def test_report_is_deterministic_and_rejects_no_runs(cli, tmp_path, tud_runs):
     assert not (tmp_path / "none.html").exists()
 
 
+@pytest.mark.heavy
 def test_mot17_report_of_mi_and_kalman_passes_the_browser_check(cli, tmp_path):
     """The must-show report: mi and kalman on three MOT17 train sequences with the GMC files."""
     train = needs_shared(SHARED_DATA / "MOT17" / "train")

@@ -103,6 +103,7 @@ def test_duplicate_names_and_bad_detections_exit_2_with_one_line(cli, clips, tmp
     assert not (tmp_path / "o").exists()  # nothing written on refusal
 
 
+@pytest.mark.xdist_group("ray")
 def test_ray_executor_is_byte_identical_to_local(cli, clips, tmp_path, ray_cluster):
     videos, dets = clips
     assert track(cli, [videos], dets, tmp_path / "local")[0] == 0

@@ -68,7 +68,8 @@ def test_frame_by_frame_equals_run_on_the_fixture(name, registry):
     assert_same_as_run(name, [MINI_SEQ], registry, MINI_GMC)
 
 
-def test_mift_frame_by_frame_equals_run_on_a_tud_clip(tmp_path, registry, torch_one_thread, reid_memo):
+@pytest.mark.xdist_group("tud")
+def test_mift_frame_by_frame_equals_run_on_a_tud_clip(tmp_path, registry, torch_one_thread, reid_memo, ecc_memo):
     clip = make_tud_clip(tmp_path, 25)
     assert_same_as_run("mift", [clip], registry, None, with_images=True)
 
@@ -80,6 +81,7 @@ def shared_or_skip(path: Path) -> Path:
     return path
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("name", ["kalman", "mi"])
 def test_frame_by_frame_equals_run_on_all_mot17_train(name, registry):
     data = shared_or_skip(SHARED / "MOT17" / "train")
@@ -88,7 +90,9 @@ def test_frame_by_frame_equals_run_on_all_mot17_train(name, registry):
     assert_same_as_run(name, seqs, registry, shared_or_skip(SHARED / "gmc" / "MOTChallenge"))
 
 
-def test_mift_frame_by_frame_equals_run_on_tud(registry, torch_one_thread, reid_memo):
+@pytest.mark.heavy
+@pytest.mark.xdist_group("tud")
+def test_mift_frame_by_frame_equals_run_on_tud(registry, torch_one_thread, reid_memo, ecc_memo):
     seqs = [shared_or_skip(SHARED / "frames" / n) for n in ("TUD-Campus", "TUD-Stadtmitte")]
     assert_same_as_run("mift", seqs, registry, None, with_images=True)
 

@@ -141,6 +141,7 @@ def test_resume_continues_the_study_as_if_uninterrupted(cli, setup_files, tmp_pa
 # --------------------------------------------------------------------------- Ray
 
 
+@pytest.mark.xdist_group("ray")
 def test_ray_executor_gives_the_same_trials_and_best(cli, setup_files, tmp_path, ray_cluster):
     base, space = setup_files
     assert cli(*tune_args(base, space, tmp_path / "local"))[0] == 0
@@ -149,6 +150,7 @@ def test_ray_executor_gives_the_same_trials_and_best(cli, setup_files, tmp_path,
         assert (tmp_path / "local" / name).read_bytes() == (tmp_path / "ray" / name).read_bytes(), name
 
 
+@pytest.mark.xdist_group("ray")
 def test_run_on_ray_is_byte_identical(cli, tmp_path, ray_cluster):
     for executor in ("local", "ray"):
         assert cli("run", "kalman", "--data", MINI_SEQ.parent, "--out", tmp_path / executor, "--quiet",
@@ -158,6 +160,7 @@ def test_run_on_ray_is_byte_identical(cli, tmp_path, ray_cluster):
     assert len((tmp_path / "ray" / name).read_bytes()) > 1000
 
 
+@pytest.mark.xdist_group("ray")
 def test_user_error_inside_a_ray_task_is_the_same_one_line(ray_cluster):
     from mifkit.executors import RayExecutor
     from mifkit.pipeline_files import resolve_pipeline_path
@@ -246,6 +249,7 @@ def test_missing_extra_names_the_install_command(cli, setup_files, tmp_path, mon
     assert "pip install 'mifkit[tune]'" in err
 
 
+@pytest.mark.xdist_group("ray")
 def test_ablate_on_ray_writes_the_same_rows(cli, tmp_path, ray_cluster):
     gmc = DATA / "motion" / "gmc"
     (tmp_path / "base.yaml").write_text(BASE)

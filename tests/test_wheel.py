@@ -29,6 +29,8 @@ from mifkit.evaluation import evaluate
 
 SOURCES = ("pyproject.toml", "README.md", "mifkit", "plugins", "pipelines")
 BUILD_JUNK = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build", "dist")
+# one worker builds and installs the wheel (`installed`) once, not each worker that runs a test of it
+pytestmark = pytest.mark.xdist_group("wheel")
 
 
 def run_in(cmd, cwd, **extra_env: str):
