@@ -168,6 +168,7 @@ def test_parallel_jobs_give_identical_figures(ours):
     assert evaluate(RESULTS, GT, jobs=2) == ours
 
 
+@pytest.mark.heavy
 def test_full_mot17_mpntrack_parity():
     # runs wherever ../shared is beside the repo; missing or unreadable data there fails, not skips
     results = evaluate(needs_shared(SHARED_DATA / "peer_results" / "MPNTrack"),

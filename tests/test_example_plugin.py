@@ -201,6 +201,7 @@ def _build_artefacts() -> set[Path]:
     return {p for pattern in ("build", "*.egg-info", "dist") for p in EXAMPLE.glob(pattern)}
 
 
+@pytest.mark.heavy
 def test_install_list_run_allow_list_and_uninstall(tmp_path):
     artefacts_before = _build_artefacts()
     # Build from a copy so pip's in-tree build/ and *.egg-info never land in the repository.
