@@ -60,6 +60,21 @@ def test_auto_detection_by_content_and_explicit_format(tmp_path):
         read_detection_file(tmp_path / "c", format="xml")
 
 
+def test_a_byte_order_mark_is_accepted_in_every_format(tmp_path):
+    """Found by the fuzzer: a BOM before a MOT file's first frame number was a traceback (and made
+    auto-detection take the file for a CSV header)."""
+    texts = {"m.txt": "1,-1,0,0,10,20,0.5\n", "c.csv": "frame,x1,y1,x2,y2,score\n1,0,0,10,20,0.5\n",
+             "j.jsonl": '{"frame": 1, "box": [0, 0, 10, 20], "score": 0.5}\n'}
+    for name, text in texts.items():
+        plain, marked = tmp_path / name, tmp_path / f"bom_{name}"
+        plain.write_text(text, encoding="utf-8")
+        marked.write_text(text, encoding="utf-8-sig")
+        a, b = read_detection_file(plain), read_detection_file(marked)
+        assert b.format == a.format and b.boxes.tolist() == a.boxes.tolist() == [[0.0, 0.0, 10.0, 20.0]]
+        assert b.lines.tolist() == a.lines.tolist()
+    assert read_detection_file(tmp_path / "bom_m.txt", format="mot").scores.tolist() == [0.5]
+
+
 def test_class_column_keeps_people_only(tmp_path):
     (tmp_path / "d.csv").write_text("frame,x1,y1,x2,y2,score,class\n1,0,0,1,1,0.9,0\n1,0,0,2,2,0.8,person\n"
                                     "2,0,0,3,3,0.7,2\n2,0,0,4,4,0.6,Person\n3,0,0,5,5,0.5,car\n")

@@ -326,6 +326,7 @@ def jsonl_texts(draw):
 @FUZZ
 @example(content=b",", suffix=".txt", fmt="auto")  # found by the long profile: no header, UnboundLocalError
 @example(content="[" * 100_000, suffix=".jsonl", fmt="auto")  # found: RecursionError in json.loads
+@example(content="\ufeff1,0,0.00,0.00,0.00,0.00,0.000\n", suffix=".txt", fmt="mot")  # found: a BOM, ValueError
 @given(content=st.one_of(row_files(), csv_texts(), jsonl_texts(), RAW_BYTES),
        suffix=st.sampled_from([".txt", ".csv", ".jsonl", ".json", ".dat"]),
        fmt=st.sampled_from(["auto", "mot", "csv", "jsonl", "xml"]))

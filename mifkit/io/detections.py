@@ -55,7 +55,7 @@ def read_detection_file(path: str | Path, *, format: str = "auto") -> DetectionF
     path = Path(path)
     if format not in FORMATS:
         raise MifkitError(f"unknown detection format {format!r}; expected one of {', '.join(FORMATS)}", key="format")
-    text = read_text_file(path, "detection file")
+    text = read_text_file(path, "detection file", encoding="utf-8-sig")  # a BOM is accepted, as the MOT reader does
     if not text.strip():
         raise MifkitError("no detections: the file is empty", file=path, line=1)
     chosen = detect_format(path, text) if format == "auto" else format
