@@ -79,7 +79,8 @@ def reid_memo(_reid_memo_store, monkeypatch):
         def forward(self, batch):
             # the onnxruntime session is exported from self.model at construction, so the model's
             # weights identify what both backends compute
-            key = (backend, fingerprint(self.model), str(self.device), batch.shape, batch.dtype.str,
+            key = (backend, getattr(self, "precision", "float32"), fingerprint(self.model), str(self.device),
+                   batch.shape, batch.dtype.str,
                    hashlib.sha1(batch.tobytes()).digest())
             memo = by_model.setdefault(self.model, {})
             if key in memo:

@@ -42,6 +42,7 @@ from mifkit.errors import MifkitError
 from mifkit.reid.data import IMAGENET_MEAN, IMAGENET_STD, to_model_input
 
 BACKENDS = ("torch", "onnxruntime")
+PRECISIONS = ("float32", "int8")
 ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
 # (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
 _SCALE = (1.0 / (255.0 * IMAGENET_STD.astype(np.float64))).astype(np.float32)
@@ -80,12 +81,18 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     caller's): `ReidExtractor` parallelises by running shares of a batch on several threads at once (run is
     thread-safe), which kept both cores busy where onnxruntime's own intra-op pool, waking per small op, left
     most of the work on the calling thread of a loaded machine."""
+
     try:
         import onnx  # noqa: F401  # torch's TorchScript exporter needs it
-        import onnxruntime as ort
+        import onnxruntime  # noqa: F401
     except ImportError:
         raise MifkitError(f"reid backend 'onnxruntime' needs onnx and onnxruntime: {ORT_INSTALL}",
                           key="reid.params.backend") from None
+    return ort_session(export_onnx(model, input_size, has_visibility))
+
+
+def export_onnx(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool) -> bytes:
+    """The model as ONNX bytes (inputs `crops` (n, 3, h, w), outputs `features` [, `visibility`])."""
     h, w = (int(v) for v in input_size)
     outputs = ["features", "visibility"] if has_visibility else ["features"]
     kwargs: dict[str, Any] = {}
@@ -99,6 +106,13 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
                           input_names=["crops"], output_names=outputs,
                           dynamic_axes={name: {0: "n"} for name in ["crops", *outputs]},
                           opset_version=17, do_constant_folding=True, **kwargs)
+    return buffer.getvalue()
+
+
+def ort_session(model_bytes: bytes) -> Any:
+    """One single-threaded CPU session: the extractor runs shares of a batch on its own threads."""
+    import onnxruntime as ort
+
     options = ort.SessionOptions()
     options.log_severity_level = 3
     # EXTENDED, not ALL: ALL adds the NCHWc layout transform, which made OSNet x0.25 slower here
@@ -108,7 +122,27 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(buffer.getvalue(), sess_options=options, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(model_bytes, sess_options=options, providers=["CPUExecutionProvider"])
+
+
+def int8_unsupported(model: str, weights, backend: str, input_size, precision: str) -> tuple[str, str] | None:
+    """(key, why) when `precision` cannot be had with these settings, else None: int8 is the packaged
+    quantised OSNet (mifkit/reid/quantize.py), so it needs that model at its own input size on onnxruntime."""
+    if precision not in PRECISIONS:
+        return "precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}"
+    if precision == "float32":
+        return None
+    if model != "osnet":
+        return "precision", "int8 exists for the osnet stage only (the packaged OSNet x0.25, quantised)"
+    if weights is not None:
+        return "weights", "precision int8 runs the packaged quantised OSNet: leave weights null"
+    if backend != "onnxruntime":
+        return "backend", "precision int8 runs on onnxruntime: set backend: onnxruntime"
+    from mifkit.reid.osnet import INPUT_SIZE
+
+    if input_size is not None and tuple(int(v) for v in input_size) != INPUT_SIZE:
+        return "input_size", f"precision int8 was quantised at {INPUT_SIZE[0]}x{INPUT_SIZE[1]}: leave input_size null"
+    return None
 
 
 def _clip_boxes(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -130,13 +164,16 @@ class ReidExtractor:
     def __init__(self, model: str = "mifnet", weights: str | Path | None = None, *, device: str = "cpu",
                  batch_size: int = 26, num_threads: int | None = None, pad_last: bool = False,
                  backend: str = "torch", ort_threads: int | None = None,
-                 input_size: tuple[int, int] | None = None) -> None:
+                 input_size: tuple[int, int] | None = None, precision: str = "float32") -> None:
         if batch_size < 1:
             raise MifkitError("batch size must be >= 1", key="batch_size")
         if backend not in BACKENDS:
             raise MifkitError(f"unknown reid backend {backend!r} (torch or onnxruntime)", key="backend")
         if backend == "onnxruntime" and device != "cpu":
             raise MifkitError("the onnxruntime backend runs on the CPU only (device: cpu)", key="device")
+        int8_problem = int8_unsupported(model, weights, backend, input_size, precision)
+        if int8_problem is not None:
+            raise MifkitError(int8_problem[1], key=int8_problem[0])
         if num_threads is not None:
             if num_threads < 1:
                 raise MifkitError("num_threads must be >= 1", key="num_threads")
@@ -167,8 +204,14 @@ class ReidExtractor:
         self.feature_dim = 512
         self.last_valid = np.zeros(0, dtype=bool)
         self.backend = backend
-        self.session = None if backend == "torch" else onnx_session(self.model, self.input_size,
-                                                                    self.has_visibility)
+        self.precision = precision
+        if precision == "int8":
+            from mifkit.reid.quantize import int8_model_bytes
+
+            self.session = ort_session(int8_model_bytes())
+        else:
+            self.session = None if backend == "torch" else onnx_session(self.model, self.input_size,
+                                                                        self.has_visibility)
         self.ort_threads = int(ort_threads) if ort_threads else (os.cpu_count() or 1)
         self._pool: ThreadPoolExecutor | None = None
 
@@ -187,6 +230,7 @@ class ReidExtractor:
         self.feature_dim = 512
         self.last_valid = np.zeros(0, dtype=bool)
         self.backend = "torch"
+        self.precision = "float32"
         self.session = None
         return self
 
@@ -201,7 +245,7 @@ class ReidExtractor:
         return F.normalize(emb.float(), dim=1), vis
 
     def _run_onnx(self, batch: np.ndarray) -> list[np.ndarray]:
-        return self.session.run(None, {"crops": to_model_array(batch)})  # type: ignore[union-attr]
+        return self.session.run(None, {"crops": to_model_array(batch)})
 
     def _forward_onnx(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """One batch, split into up to `ort_threads` contiguous shares run at once (the caller runs the first).

@@ -53,6 +53,10 @@ class ReIDParams:
     input_size: tuple[int, int] | None = param(
         None, "crop size [height, width] fed to the model; null = the size it was trained with "
               "(OSNet 256x128, the paper model 128x64). Smaller is faster and less accurate")
+    precision: Literal["float32", "int8"] = param(
+        "float32", "int8: the packaged OSNet quantised to int8 (osnet stage, backend onnxruntime, default "
+                   "weights and input size): about 1.8x cheaper per crop, features at cosine ~0.994 of float32's, "
+                   "IDF1 a few tenths lower held out (docs/results.md, \"ReID in int8\")")
 
 
 _CACHE: dict[tuple, object] = {}
@@ -61,11 +65,12 @@ _LOCK = threading.Lock()
 
 def get_extractor(model: str, weights: str | None, device: str, batch_size: int,
                   input_size: tuple[int, int] | None = None, backend: str = "torch",
-                  ort_threads: int | None = None):
+                  ort_threads: int | None = None, precision: str = "float32"):
     """The process-wide `ReidExtractor` for these settings (loaded on first use)."""
     resolved = str(Path(weights).expanduser().resolve()) if weights is not None else None
     size = None if input_size is None else (int(input_size[0]), int(input_size[1]))
-    key = (model, resolved, device, int(batch_size), size, backend, ort_threads if backend != "torch" else None)
+    key = (model, resolved, device, int(batch_size), size, backend, ort_threads if backend != "torch" else None,
+           precision)
     with _LOCK:
         ex = _CACHE.get(key)
         if ex is None:
@@ -73,7 +78,7 @@ def get_extractor(model: str, weights: str | None, device: str, batch_size: int,
 
             # the input size is fixed before an onnxruntime export, which bakes it into the graph
             ex = ReidExtractor(model, resolved, device=device, batch_size=batch_size, backend=backend,
-                               ort_threads=ort_threads, input_size=size)
+                               ort_threads=ort_threads, input_size=size, precision=precision)
             _CACHE[key] = ex
     return ex
 
@@ -96,6 +101,11 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
         if params.backend == "onnxruntime" and params.device != "cpu":
             raise MifkitError("backend onnxruntime runs on the CPU only: set device: cpu or backend: torch",
                               key="backend")
+        from mifkit.reid.extract import int8_unsupported
+
+        problem = int8_unsupported(cls.model, params.weights, params.backend, params.input_size, params.precision)
+        if problem is not None:
+            raise MifkitError(problem[1], key=problem[0])
         if params.backend == "onnxruntime":
             import importlib.util
 
@@ -112,7 +122,7 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
 
             torch.set_num_threads(int(params.num_threads))
         self.extractor = get_extractor(self.model, params.weights, params.device, params.batch_size,
-                                       params.input_size, params.backend, params.ort_threads)
+                                       params.input_size, params.backend, params.ort_threads, params.precision)
         self.crops = 0
         self.degenerate = 0
 
