@@ -34,8 +34,9 @@ def feed(tracker: Tracker, seq_dir: Path, gmc_dir: Path | None = None, with_imag
         warps = read_camera_motion(find_camera_motion(gmc_dir, seq.name), n_frames=seq.length)
     loader = ImageLoader(seq) if with_images else None
     out = []
+    bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2))  # rows are sorted by frame
     for f in range(1, seq.length + 1):
-        sel = table.frames == f
+        sel = slice(bounds[f - 1], bounds[f])
         image = loader(f) if loader is not None else None
         out.append(tracker.update(table.boxes[sel], table.scores[sel], image=image,
                                   camera_warp=None if warps is None else warps[f - 1]))
@@ -48,8 +49,9 @@ def tracker_for(pipeline, seq_dir: Path, registry) -> Tracker:
                    score_scale=sequence_score_scale(pipeline, seq), registry=registry)
 
 
-def run_bytes(pipeline, seq_dir: Path, registry, gmc_dir: Path | None) -> str:
-    return format_results(track_sequence(seq_dir, pipeline, registry, RunOptions(gmc_dir, progress=False)).rows)
+def run_rows(pipeline, seq_dir: Path, registry, gmc_dir: Path | None) -> np.ndarray:
+    """The rows `mifkit run` formats into its result file (`format_results`)."""
+    return track_sequence(seq_dir, pipeline, registry, RunOptions(gmc_dir, progress=False)).rows
 
 
 def assert_same_as_run(pipeline_name: str, seq_dirs: list[Path], registry, gmc_dir: Path | None,
@@ -58,9 +60,14 @@ def assert_same_as_run(pipeline_name: str, seq_dirs: list[Path], registry, gmc_d
     for seq_dir in seq_dirs:
         tracker = tracker_for(pipeline, seq_dir, registry)
         feed(tracker, seq_dir, gmc_dir, with_images)
-        ours = format_results(tracker.finish())
-        assert ours, f"{pipeline_name} on {seq_dir.name}: empty result"
-        assert ours == run_bytes(pipeline, seq_dir, registry, gmc_dir), f"{pipeline_name} on {seq_dir.name}"
+        ours, theirs = tracker.finish(), run_rows(pipeline, seq_dir, registry, gmc_dir)
+        assert len(ours), f"{pipeline_name} on {seq_dir.name}: empty result"
+        # the same float64 rows bit for bit, so the same result file byte for byte (and the
+        # first sequence's file is also compared as written)
+        assert ours.dtype == theirs.dtype and ours.shape == theirs.shape and ours.tobytes() == theirs.tobytes(), \
+            f"{pipeline_name} on {seq_dir.name}"
+        if seq_dir == seq_dirs[0]:
+            assert format_results(ours) == format_results(theirs)
 
 
 @pytest.mark.parametrize("name", ["kalman", "mi"])
@@ -168,7 +175,7 @@ def test_instances_are_independent_and_reset_restarts(registry):
         b.update(table.boxes[sel] + 3.0, table.scores[sel])
     rows_a = a.finish()
     assert rows_a[:, 1].min() == 1 and b.finish()[:, 1].min() == 1  # ids per instance
-    assert format_results(rows_a) == run_bytes(pipeline, MINI_SEQ, registry, None)
+    assert format_results(rows_a) == format_results(run_rows(pipeline, MINI_SEQ, registry, None))
     a.reset()
     feed(a, MINI_SEQ)
     assert format_results(a.finish()) == format_results(rows_a)
