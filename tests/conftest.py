@@ -107,7 +107,9 @@ def ray_cluster():
     one instance, and no later test forks a process with Ray's threads alive."""
     ray = pytest.importorskip("ray", reason="Ray not installed (mifkit[tune]; scripts/setup.sh installs it)")
     if not ray.is_initialized():
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        # one CPU: one worker process to start (each imports Ray for about 2 s of CPU); the tests
+        # compare results, not parallelism
+        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     yield ray
 
 
@@ -169,3 +171,16 @@ def pytest_collection_modifyitems(config, items):
     """Tests marked `heavy` first (a stable sort, the same order on every xdist worker): started last,
     one of them kept one worker busy for its 20 s while the other had finished."""
     items.sort(key=lambda item: item.get_closest_marker("heavy") is None)
+
+
+@pytest.fixture(scope="session")
+def mpntrack_mot17():
+    """`evaluate` of MPNTrack's published MOT17 train results on all 21 sequences: the parity test
+    checks it against the published figures and the events test reads three sequences of it (their
+    figures do not depend on the other sequences). Both carry `xdist_group("mpntrack")`."""
+    from helpers import SHARED_DATA, needs_shared
+
+    from mifkit.evaluation import evaluate
+
+    return evaluate(needs_shared(SHARED_DATA / "peer_results" / "MPNTrack"),
+                    needs_shared(SHARED_DATA / "MOT17" / "train"), jobs=2)

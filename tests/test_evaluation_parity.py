@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import needs_shared
 from mifkit.evaluation import evaluate
 
 FIXTURE = Path(__file__).resolve().parent / "data" / "eval"
@@ -169,10 +168,10 @@ def test_parallel_jobs_give_identical_figures(ours):
 
 
 @pytest.mark.heavy
-def test_full_mot17_mpntrack_parity():
+@pytest.mark.xdist_group("mpntrack")
+def test_full_mot17_mpntrack_parity(mpntrack_mot17):
     # runs wherever ../shared is beside the repo; missing or unreadable data there fails, not skips
-    results = evaluate(needs_shared(SHARED_DATA / "peer_results" / "MPNTrack"),
-                       needs_shared(SHARED_DATA / "MOT17" / "train"), jobs=2)
+    results = mpntrack_mot17
     assert len(results) == 22
     combined = results["COMBINED"]
     assert round(combined["HOTA"], 2) == 61.90

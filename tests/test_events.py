@@ -31,8 +31,10 @@ def test_totals_equal_eval_on_the_fixture():
     assert events["TUD-Campus"].totals["IDSW"] == 3
 
 
-def test_totals_equal_eval_on_a_published_mot17_result(tmp_path):
-    """MPNTrack's published MOT17 train results on three whole sequences (one per detector)."""
+@pytest.mark.xdist_group("mpntrack")
+def test_totals_equal_eval_on_a_published_mot17_result(tmp_path, mpntrack_mot17):
+    """MPNTrack's published MOT17 train results on three whole sequences (one per detector), against
+    `evaluate` of all 21 (per-sequence figures do not depend on the others)."""
     peer = needs_shared(SHARED_DATA / "peer_results" / "MPNTrack")
     gt_root = needs_shared(SHARED_DATA / "MOT17" / "train")
     seqs = ["MOT17-02-DPM", "MOT17-05-SDP", "MOT17-13-FRCNN"]
@@ -40,7 +42,10 @@ def test_totals_equal_eval_on_a_published_mot17_result(tmp_path):
     results.mkdir()
     for seq in seqs:
         shutil.copy(peer / f"{seq}.txt", results / f"{seq}.txt")
-    events = _check(results, gt_root, sequences=seqs)
+    events = clear_events(results, gt_root, sequences=seqs)
+    assert set(events) == set(seqs)
+    for name, ev in events.items():
+        assert ev.totals == {k: mpntrack_mot17[name][k] for k in ("TP", "FP", "FN", "IDSW")}, name
     assert sum(e.totals["IDSW"] for e in events.values()) > 0
 
 

@@ -24,6 +24,10 @@ def test_the_packaged_int8_model_is_the_one_its_sidecar_describes():
     assert hashlib.sha256(data).hexdigest() == info["sha256"]
     assert info["source_weights_sha256"] == hashlib.sha256((WEIGHTS / "osnet_x0_25_msmt17.pth").read_bytes()).hexdigest()
     assert len(data) < 1_000_000 and (WEIGHTS / INT8_MODEL).stat().st_size == len(data)
+    from mifkit.reid.osnet import INPUT_SIZE
+    from mifkit.reid.quantize import QUANTISED_INPUT_SIZE
+
+    assert QUANTISED_INPUT_SIZE == INPUT_SIZE  # the torch-free validation's copy of the size
 
 
 def test_int8_features_follow_float32_and_do_not_depend_on_the_batch_split():

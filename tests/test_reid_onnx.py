@@ -143,3 +143,29 @@ def test_a_forked_child_starts_its_own_share_pool(small_ckpt):
     answer = os.read(read, 16)
     os.close(read)
     assert status == 0 and answer == b"ok"
+
+
+def test_the_onnx_export_is_made_once_per_model_weights_and_size(monkeypatch, small_ckpt):
+    import torch
+
+    import mifkit.reid.extract as extract
+
+    calls = []
+    real = extract.export_onnx
+    monkeypatch.setattr(extract, "export_onnx", lambda *a: calls.append(tuple(a[1])) or real(*a))
+    frame, boxes = frame_and_boxes()
+    a = ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", ort_threads=1)
+    made = len(calls)  # 0 if an earlier test of this process exported the same weights already
+    b = ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", ort_threads=2, batch_size=5)
+    assert len(calls) == made <= 1  # the second extractor of the same weights reuses the export
+    assert np.array_equal(a.embed(frame, boxes)[0], b.embed(frame, boxes)[0])
+    size = (a.input_size[0] * 2, a.input_size[1] * 2)
+    ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", input_size=size)
+    assert calls[-1] == size and len(calls) == made + 1  # another input size: another graph
+    with torch.no_grad():  # other weights: exported again, and the features follow them
+        for p in b.model.parameters():
+            p.mul_(0.5)
+    c = extract.onnx_session(b.model, b.input_size, True)
+    assert len(calls) == made + 2
+    x = extract.to_model_array(np.full((1, *b.input_size, 3), 100, dtype=np.uint8))
+    assert not np.array_equal(c.run(None, {"crops": x})[0], a.session.run(None, {"crops": x})[0])

@@ -24,6 +24,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import io
 import os
@@ -40,9 +41,9 @@ from torch.nn import functional as F
 
 from mifkit.errors import MifkitError
 from mifkit.reid.data import IMAGENET_MEAN, IMAGENET_STD, to_model_input
+from mifkit.reid.quantize import int8_unsupported
 
 BACKENDS = ("torch", "onnxruntime")
-PRECISIONS = ("float32", "int8")
 ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
 # (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
 _SCALE = (1.0 / (255.0 * IMAGENET_STD.astype(np.float64))).astype(np.float32)
@@ -88,7 +89,27 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     except ImportError:
         raise MifkitError(f"reid backend 'onnxruntime' needs onnx and onnxruntime: {ORT_INSTALL}",
                           key="reid.params.backend") from None
-    return ort_session(export_onnx(model, input_size, has_visibility))
+    key = (type(model).__qualname__, repr(getattr(model, "config", None)), tuple(int(v) for v in input_size),
+           has_visibility, _weights_digest(model))
+    data = _EXPORTS.get(key)
+    if data is None:
+        data = _EXPORTS[key] = export_onnx(model, input_size, has_visibility)
+    return ort_session(data)
+
+
+# ONNX exports by (architecture, config, input size, outputs, weights): the export costs about 1.5 s of
+# CPU for OSNet x0.25, and every extractor of the same model (other batch sizes, shares, stages of a
+# tune or ablate run) would repeat it; hashing the weights costs milliseconds.
+_EXPORTS: dict[tuple, bytes] = {}
+
+
+def _weights_digest(model: torch.nn.Module) -> bytes:
+    digest = hashlib.sha1()
+    for name, tensor in model.state_dict().items():
+        digest.update(name.encode())
+        digest.update(str(tuple(tensor.shape)).encode() + str(tensor.dtype).encode())
+        digest.update(tensor.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes())  # any dtype
+    return digest.digest()
 
 
 def export_onnx(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool) -> bytes:
@@ -123,26 +144,6 @@ def ort_session(model_bytes: bytes) -> Any:
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(model_bytes, sess_options=options, providers=["CPUExecutionProvider"])
-
-
-def int8_unsupported(model: str, weights, backend: str, input_size, precision: str) -> tuple[str, str] | None:
-    """(key, why) when `precision` cannot be had with these settings, else None: int8 is the packaged
-    quantised OSNet (mifkit/reid/quantize.py), so it needs that model at its own input size on onnxruntime."""
-    if precision not in PRECISIONS:
-        return "precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}"
-    if precision == "float32":
-        return None
-    if model != "osnet":
-        return "precision", "int8 exists for the osnet stage only (the packaged OSNet x0.25, quantised)"
-    if weights is not None:
-        return "weights", "precision int8 runs the packaged quantised OSNet: leave weights null"
-    if backend != "onnxruntime":
-        return "backend", "precision int8 runs on onnxruntime: set backend: onnxruntime"
-    from mifkit.reid.osnet import INPUT_SIZE
-
-    if input_size is not None and tuple(int(v) for v in input_size) != INPUT_SIZE:
-        return "input_size", f"precision int8 was quantised at {INPUT_SIZE[0]}x{INPUT_SIZE[1]}: leave input_size null"
-    return None
 
 
 def _clip_boxes(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:

@@ -28,6 +28,9 @@ INT8_INFO = "osnet_x0_25_msmt17_int8.json"
 CALIBRATION_CROPS = 256
 CALIBRATION_SEED = 0
 CALIBRATION_PERCENTILE = 99.99
+PRECISIONS = ("float32", "int8")
+# the crop size the int8 graph was built at: OSNet's (mifkit.reid.osnet.INPUT_SIZE; a test checks they agree)
+QUANTISED_INPUT_SIZE = (256, 128)
 
 
 def _packaged(name: str):
@@ -50,6 +53,26 @@ def int8_model_bytes() -> bytes:
         raise MifkitError(f"{INT8_MODEL} was built from other OSNet weights than the packaged ones: rebuild it "
                           "with scripts/quantize_reid.py", key="reid.params.precision")
     return data
+
+
+def int8_unsupported(model: str, weights, backend: str, input_size, precision: str) -> tuple[str, str] | None:
+    """(key, why) when `precision` cannot be had with these settings, else None: int8 is the packaged
+    quantised OSNet, so it needs that model at its own input size on onnxruntime. No torch import: the
+    pipeline validation (`mifkit show`) calls it."""
+    if precision not in PRECISIONS:
+        return "precision", f"expected one of {', '.join(PRECISIONS)}, got {precision!r}"
+    if precision == "float32":
+        return None
+    if model != "osnet":
+        return "precision", "int8 exists for the osnet stage only (the packaged OSNet x0.25, quantised)"
+    if weights is not None:
+        return "weights", "precision int8 runs the packaged quantised OSNet: leave weights null"
+    if backend != "onnxruntime":
+        return "backend", "precision int8 runs on onnxruntime: set backend: onnxruntime"
+    if input_size is not None and tuple(int(v) for v in input_size) != QUANTISED_INPUT_SIZE:
+        h, w = QUANTISED_INPUT_SIZE
+        return "input_size", f"precision int8 was quantised at {h}x{w}: leave input_size null"
+    return None
 
 
 def calibration_files(market: Path) -> list[Path]:

@@ -101,7 +101,7 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
         if params.backend == "onnxruntime" and params.device != "cpu":
             raise MifkitError("backend onnxruntime runs on the CPU only: set device: cpu or backend: torch",
                               key="backend")
-        from mifkit.reid.extract import int8_unsupported
+        from mifkit.reid.quantize import int8_unsupported
 
         problem = int8_unsupported(cls.model, params.weights, params.backend, params.input_size, params.precision)
         if problem is not None:
