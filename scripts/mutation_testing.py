@@ -36,9 +36,9 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     "appearance": (["plugins/mifkit_plugins/appearance.py"], ["tests/test_appearance.py", "tests/test_boundaries.py"]),
     "association": (["plugins/mifkit_plugins/association.py", "plugins/mifkit_plugins/association_appearance.py"],
                     ["tests/test_association_mif.py", "tests/test_appearance_association.py",
-                     "tests/test_boundaries.py"]),
+                     "tests/test_appearance_failsafe.py", "tests/test_boundaries.py"]),
     "lifecycle": (["plugins/mifkit_plugins/lifecycle.py"],
-                  ["tests/test_lifecycle_motion.py", "tests/test_boundaries.py"]),
+                  ["tests/test_lifecycle_motion.py", "tests/test_interpolation_scores.py", "tests/test_boundaries.py"]),
     "assignment": (["mifkit/assignment.py"], ["tests/test_assignment.py"]),
     "io": (["mifkit/io/*", "mifkit/geometry.py"],
            ["tests/test_io.py", "tests/test_atomic.py", "tests/test_boundaries.py", "tests/test_detection_formats.py",
@@ -55,13 +55,18 @@ def copy_tree(dst: Path) -> None:
                            capture_output=True).stdout.decode().split("\0")
     for rel in filter(None, files):
         src = ROOT / rel
-        if src.is_file() and not rel.startswith("mutants/"):
+        # a committed symlink to a folder (mifkit/pipelines -> ../pipelines) is not a file: kept as a link
+        if (src.is_file() or src.is_symlink()) and not rel.startswith("mutants/"):
             target = dst / _in_copy(rel)
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, target, follow_symlinks=False)
     # mutmut imports the mutants from mutants/ on sys.path, which must exist when Python starts
     # (else the editable install's finder serves the original modules)
     (dst / "mutants").mkdir()
+    # mutmut copies only the Python sources of mifkit/ into mutants/: the shipped pipelines that
+    # `Tracker("mi")` resolves by name through mifkit/pipelines are linked in ahead of it
+    (dst / "mutants" / "mifkit").mkdir()
+    (dst / "mutants" / "mifkit" / "pipelines").symlink_to(dst / "pipelines", target_is_directory=True)
 
 
 def _in_copy(rel: str) -> str:
