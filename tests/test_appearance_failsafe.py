@@ -252,3 +252,35 @@ def test_off_is_eq13_full_trust_matches_it_and_zero_trust_is_mift_mi(monkeypatch
     np.testing.assert_array_equal(full, off)
     np.testing.assert_array_equal(none, mi)
     assert not np.array_equal(off, mi)  # on these frames appearance does change the tracks
+
+
+def test_the_trust_of_a_pair_is_the_product_of_every_factor_that_is_set():
+    """All four embedding factors at once, each below 1 on some pair (found by mutation testing:
+    each factor was only ever checked alone, from a trust of 1)."""
+    tracks = [[100, 100, 140, 200], [120, 100, 160, 200], [300, 100, 340, 200]]
+    dets = [[100, 100, 140, 200], [300, 130, 340, 200]]  # 100 and 70 px tall
+    feat = np.zeros((3, 4, 2), dtype=np.float32)
+    feat[:, 0] = [1.0, 0.0]
+    feat[0, 1] = [0.0, 1.0]  # track 0's looks disagree (spread 0.29)
+    cols = {"feat": feat, "count": np.array([2, 1, 1])}
+    # track 2 is stale (missed last frame): its box is no occluder of detection 1
+    prob = problem(tracks, dets, tsu=[1, 1, 2], appearance=[[0.3, 0.5], [0.4, 0.6], [0.5, 0.2]], columns=cols)
+    st = stage(trust_min_height=40.0, trust_min_visibility=0.2, trust_motion_margin=0.9, trust_max_spread=0.4)
+    trust, decisive = st.trust(prob, np.ones(6, dtype=bool))
+    t_idx, d_idx = prob.candidates.track_idx, prob.candidates.det_idx
+    boxes = np.asarray(dets, float)
+    height = tl.height_factor(boxes[:, 3] - boxes[:, 1], 40.0)[d_idx]
+    vis = tl.visibility_factor(tl.pair_visibility(boxes, np.asarray(tracks, float), np.array([True, True, False]),
+                                                  t_idx, d_idx), 0.2)
+    _, d_m, tracked, _, _, allowed = st._motion_terms(prob)
+    motion = (~st._settled(prob, d_m, tracked, allowed, 0.9))[d_idx]
+    spread = tl.spread_factor(tl.history_spread(cols, np.arange(3)), 0.4)[t_idx]
+    # each factor below 1 somewhere, and motion leaves the pairs open (1), so that a factor that
+    # replaced the product instead of scaling it would show
+    assert height.min() < 1.0 and vis.min() < 1.0 and spread.min() < 1.0 and motion.all()
+    np.testing.assert_allclose(trust, height * vis * motion * spread)
+    np.testing.assert_allclose(decisive, 1.0)  # no margin factor set
+    # by hand: track 0 on detection 0 is half covered by track 1 (visibility 0.5 -> 0.75), its looks
+    # spread 0.29 (-> 0.55), the crop is 100 px (1) and two tracks contest it (not settled: 1)
+    pair = int(np.flatnonzero((t_idx == 0) & (d_idx == 0))[0])
+    np.testing.assert_allclose(trust[pair], 0.75 * (1.0 - (1.0 - np.sqrt(0.5) - 0.2) / 0.2), rtol=1e-6)
