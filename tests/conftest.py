@@ -57,7 +57,7 @@ def reid_memo(_reid_memo_store, monkeypatch):
 
     import torch
 
-    from mifkit.reid.extract import ReidExtractor
+    from mifkit.reid.extract import ReidExtractor, weights_digest
 
     original = ReidExtractor._forward
     original_onnx = ReidExtractor._forward_onnx
@@ -69,10 +69,7 @@ def reid_memo(_reid_memo_store, monkeypatch):
         state = tuple((t.data_ptr(), t._version) for t in tensors)
         known = fingerprints.get(model)
         if known is None or known[0] != state:
-            digest = hashlib.sha1()
-            for tensor in tensors:
-                digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-            known = fingerprints[model] = (state, digest.digest())
+            known = fingerprints[model] = (state, weights_digest(model))
         return known[1]
 
     def remembered(method, backend: str, copy):

@@ -9,14 +9,20 @@ import torch
 from mifkit.reid.extract import ReidExtractor
 
 
-def test_reid_memo_is_exact(reid_memo, torch_one_thread):
-    extractor = ReidExtractor("osnet")  # its own model (load_osnet caches none): changed below
-    rng = np.random.default_rng(3)
-    crops = rng.integers(0, 256, size=(3, *extractor.input_size, 3), dtype=np.uint8)
+def embed_twice(extractor: ReidExtractor, reid_memo, seed: int):
+    """(crops, misses before, first, again): three random crops embedded twice, which is one miss
+    and one hit of the memo."""
+    crops = np.random.default_rng(seed).integers(0, 256, size=(3, *extractor.input_size, 3), dtype=np.uint8)
     hits, misses = reid_memo["hits"], reid_memo["misses"]
     first, _ = extractor.embed_resized(crops)
     again, _ = extractor.embed_resized(crops)
     assert (reid_memo["hits"], reid_memo["misses"]) == (hits + 1, misses + 1)
+    return crops, misses, first, again
+
+
+def test_reid_memo_is_exact(reid_memo, torch_one_thread):
+    extractor = ReidExtractor("osnet")  # its own model (load_osnet caches none): changed below
+    crops, misses, first, again = embed_twice(extractor, reid_memo, 3)
     with torch.inference_mode():
         direct = reid_memo["original"](extractor, crops)[0].numpy()
     np.testing.assert_array_equal(first, direct)  # remembered == computed now, bit for bit
@@ -33,12 +39,7 @@ def test_reid_memo_is_exact(reid_memo, torch_one_thread):
 
 def test_reid_memo_is_exact_for_the_onnxruntime_backend(reid_memo, torch_one_thread):
     extractor = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
-    rng = np.random.default_rng(4)
-    crops = rng.integers(0, 256, size=(3, *extractor.input_size, 3), dtype=np.uint8)
-    hits, misses = reid_memo["hits"], reid_memo["misses"]
-    first, _ = extractor.embed_resized(crops)
-    again, _ = extractor.embed_resized(crops)
-    assert (reid_memo["hits"], reid_memo["misses"]) == (hits + 1, misses + 1)
+    crops, misses, first, again = embed_twice(extractor, reid_memo, 4)
     direct = reid_memo["original_onnx"](extractor, crops)[0]
     np.testing.assert_array_equal(first, direct)
     np.testing.assert_array_equal(again, direct)

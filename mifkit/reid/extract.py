@@ -82,7 +82,6 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     caller's): `ReidExtractor` parallelises by running shares of a batch on several threads at once (run is
     thread-safe), which kept both cores busy where onnxruntime's own intra-op pool, waking per small op, left
     most of the work on the calling thread of a loaded machine."""
-
     try:
         import onnx  # noqa: F401  # torch's TorchScript exporter needs it
         import onnxruntime  # noqa: F401
@@ -90,7 +89,7 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
         raise MifkitError(f"reid backend 'onnxruntime' needs onnx and onnxruntime: {ORT_INSTALL}",
                           key="reid.params.backend") from None
     key = (type(model).__qualname__, repr(getattr(model, "config", None)), tuple(int(v) for v in input_size),
-           has_visibility, _weights_digest(model))
+           has_visibility, weights_digest(model))
     data = _EXPORTS.get(key)
     if data is None:
         data = _EXPORTS[key] = export_onnx(model, input_size, has_visibility)
@@ -103,7 +102,8 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
 _EXPORTS: dict[tuple, bytes] = {}
 
 
-def _weights_digest(model: torch.nn.Module) -> bytes:
+def weights_digest(model: torch.nn.Module) -> bytes:
+    """sha1 of every weight and buffer of `model`, with its name, shape and dtype."""
     digest = hashlib.sha1()
     for name, tensor in model.state_dict().items():
         digest.update(name.encode())
