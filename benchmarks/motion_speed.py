@@ -10,8 +10,10 @@ writing). `runner_v0` is the pipeline again through the frame loop as the runner
 public per-frame API (per-frame input checks and preprocessing, the returned `Tracks`).
 A plain-numpy SORT loop (`PlainSort`, no mifkit stages, same detections as the baseline) is timed
 as a second, implementation-independent reference. Pipeline and baselines are run alternately
-`repeats` times over every sequence; the best repeat of each is reported (the least disturbed by
-other processes on a shared machine), with the median too.
+`repeats` times: each sequence goes through the four loops back to back (in an order rotated per
+repeat), and each loop's figure is the sum over sequences of its least disturbed run of each
+sequence (other processes on a shared machine disturb one sequence at a time); the median of the
+repeats' whole-pass totals is printed beside it.
 """
 
 from __future__ import annotations
@@ -93,53 +95,38 @@ class PlainSort:
         return reported
 
 
-def measure_plain_sort(pipeline, seq_dirs) -> tuple[int, float]:
+def plain_sort_seconds(pipeline, seq_dir) -> tuple[int, float]:
     """Frames and loop seconds of PlainSort over the same preprocessed detections as `pipeline`."""
     from mifkit.io.mot import read_detections, read_seqinfo
     from mifkit.runner import preprocess_detections, sequence_score_scale
 
-    frames = 0
-    seconds = 0.0
-    for seq_dir in seq_dirs:
-        seq = read_seqinfo(seq_dir)
-        table = preprocess_detections(read_detections(seq_dir / "det" / "det.txt", seq), pipeline.detections,
-                                      sequence_score_scale(pipeline, seq))
-        bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left")
-        per_frame = [table.boxes[bounds[f]:bounds[f + 1]] for f in range(seq.length)]
-        t0 = time.perf_counter()
-        PlainSort().run(per_frame)
-        seconds += time.perf_counter() - t0
-        frames += seq.length
-    return frames, seconds
+    seq = read_seqinfo(seq_dir)
+    table = preprocess_detections(read_detections(seq_dir / "det" / "det.txt", seq), pipeline.detections,
+                                  sequence_score_scale(pipeline, seq))
+    bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left")
+    per_frame = [table.boxes[bounds[f]:bounds[f + 1]] for f in range(seq.length)]
+    t0 = time.perf_counter()
+    PlainSort().run(per_frame)
+    return seq.length, time.perf_counter() - t0
 
 
-def measure_legacy(pipeline, registry, seq_dirs, options, expected: dict | None = None) -> tuple[int, float]:
-    """The pre-Tracker loop on the same sequences; with `expected`, checks it gives the same rows."""
+def legacy_seconds(pipeline, registry, seq_dir, options, expected: dict | None = None) -> tuple[int, float]:
+    """The pre-Tracker loop on one sequence; with `expected`, checks it gives the same rows."""
     from runner_loop_v0 import legacy_track
 
-    frames = 0
-    seconds = 0.0
-    for seq_dir in seq_dirs:
-        n, loop, rows = legacy_track(seq_dir, pipeline, registry, options)
-        if expected is not None and not np.array_equal(rows, expected[seq_dir]):
-            raise SystemExit(f"runner_v0 and Tracker disagree on {seq_dir.name}: not the same work")
-        frames += n
-        seconds += loop
-    return frames, seconds
+    n, loop, rows = legacy_track(seq_dir, pipeline, registry, options)
+    if expected is not None and seq_dir in expected and not np.array_equal(rows, expected[seq_dir]):
+        raise SystemExit(f"runner_v0 and Tracker disagree on {seq_dir.name}: not the same work")
+    return n, loop
 
 
-def measure(pipeline, registry, seq_dirs, options, keep: dict | None = None) -> tuple[int, float]:
+def tracker_seconds(pipeline, registry, seq_dir, options, keep: dict | None = None) -> tuple[int, float]:
     from mifkit.runner import track_sequence
 
-    frames = 0
-    seconds = 0.0
-    for seq_dir in seq_dirs:
-        r = track_sequence(seq_dir, pipeline, registry, options)
-        if keep is not None:
-            keep[seq_dir] = r.rows
-        frames += r.frames
-        seconds += r.loop_seconds
-    return frames, seconds
+    r = track_sequence(seq_dir, pipeline, registry, options)
+    if keep is not None:
+        keep[seq_dir] = r.rows
+    return r.frames, r.loop_seconds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,25 +154,41 @@ def main(argv: list[str] | None = None) -> int:
     seq_dirs = find_sequences(Path(args.data))
     named = {"pipeline": resolve_pipeline(args.pipeline, registry),
              "baseline": resolve_pipeline(args.baseline, registry)}
-    fps: dict[str, list[float]] = {k: [] for k in (*named, "runner_v0", "plain_sort")}
-    frames = 0
+    keys = (*named, "runner_v0", "plain_sort")
     rows: dict = {}
-    for _ in range(max(1, args.repeats)):
-        for key, pipeline in named.items():
-            frames, seconds = measure(pipeline, registry, seq_dirs, options, rows if key == "pipeline" else None)
-            fps[key].append(frames / seconds)
-        frames, seconds = measure_legacy(named["pipeline"], registry, seq_dirs, options, rows)
-        fps["runner_v0"].append(frames / seconds)
-        frames, seconds = measure_plain_sort(named["baseline"], seq_dirs)
-        fps["plain_sort"].append(frames / seconds)
-    best = {k: max(v) for k, v in fps.items()}
+    runs = {  # one sequence through one loop: (frames, loop seconds)
+        "pipeline": lambda d: tracker_seconds(named["pipeline"], registry, d, options, rows),
+        "baseline": lambda d: tracker_seconds(named["baseline"], registry, d, options),
+        "runner_v0": lambda d: legacy_seconds(named["pipeline"], registry, d, options, rows),
+        "plain_sort": lambda d: plain_sort_seconds(named["baseline"], d),
+    }
+    # seconds[key][repeat][sequence]; every sequence runs through all four loops back to back (the
+    # order rotated from the second repeat on), so each comparison is made under one machine state
+    seconds: dict[str, list[list[float]]] = {k: [] for k in keys}
+    frames = 0
+    for rep in range(max(1, args.repeats)):
+        for k in keys:
+            seconds[k].append([])
+        frames = 0
+        for i, seq_dir in enumerate(seq_dirs):
+            shift = 0 if rep == 0 else (rep + i) % len(keys)  # the first pass in order: rows before v0's check
+            order = keys[shift:] + keys[:shift]
+            for k in order:
+                n, s = runs[k](seq_dir)
+                seconds[k][-1].append(s)
+            frames += n
+    # best: each sequence's least disturbed run, summed (a disturbance hits one sequence of one loop,
+    # not a whole pass); median: of the repeats' whole-pass totals
+    best = {k: frames / sum(min(col) for col in zip(*v)) for k, v in seconds.items()}
+    median = {k: frames / statistics.median(sum(r) for r in v) for k, v in seconds.items()}
     names = {k: p.name for k, p in named.items()} | {"plain_sort": "plain-numpy SORT",
                                                       "runner_v0": f"{named['pipeline'].name} (v0 loop)"}
-    for key in fps:
-        print(f"{key:<10} {names[key]:<17} {best[key]:8.0f} frames/s (best of {len(fps[key])}; "
-              f"median {statistics.median(fps[key]):.0f}) over {frames} frames")
+    for key in keys:
+        print(f"{key:<10} {names[key]:<17} {best[key]:8.0f} frames/s (per-sequence best of {args.repeats}; "
+              f"median pass {median[key]:.0f}) over {frames} frames")
     for base in ("runner_v0", "baseline", "plain_sort"):
-        print(f"ratio {names['pipeline']} / {names[base]}: {best['pipeline'] / best[base]:.2f}")
+        print(f"ratio {names['pipeline']} / {names[base]}: {best['pipeline'] / best[base]:.2f} "
+              f"(median passes: {median['pipeline'] / median[base]:.2f})")
     return 0
 
 

@@ -46,6 +46,7 @@ from mifkit.stages import (
     ReIDStage,
     SequenceInfo,
     Stage,
+    TrackView,
 )
 from mifkit.tracks import TrackStore
 
@@ -115,7 +116,8 @@ class DetectionFilter:
         p = self.params
         norm = self.scale.normalize(scores)
         rows = None  # None: every input row, in order (the common case costs nothing)
-        if p.min_score is not None or p.min_height > 0:
+        # most frames keep every box: then the lowest score says so in one cheap call
+        if p.min_height > 0 or (p.min_score is not None and len(norm) and norm[norm.argmin()] < p.min_score):
             keep = True if p.min_score is None else norm >= p.min_score
             if p.min_height > 0:
                 keep = keep & ((boxes[:, 3] - boxes[:, 1]) >= p.min_height)
@@ -145,11 +147,13 @@ def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
     # The common case in a few cheap calls: a finite sum of squares means every value is finite
     # (and below 1e154), no negative width or height means ordered corners (argmin, not min: a
     # ufunc reduction costs 4x more on a frame's few boxes). The detailed checks word the error.
-    if not math.isfinite(np.vdot(b, b)):
-        raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
-    if not math.isfinite(np.dot(s, s)):
-        raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
-    sides = (b @ _SIDES).ravel()
+    if not math.isfinite(float(np.vdot(b, b)) + float(np.dot(s, s))):  # Python floats: no overflow warning
+        if not math.isfinite(np.vdot(b, b)):
+            raise ValueError("boxes_xyxy: NaN, infinite or absurdly large (> 1e154) coordinate")
+        if not math.isfinite(np.dot(s, s)):
+            raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
+        raise ValueError("boxes_xyxy, scores: absurdly large values (sums of squares beyond 1e308)")
+    sides = np.dot(b, _SIDES).ravel()
     if sides[sides.argmin()] < 0:
         raise ValueError("boxes_xyxy: x2 < x1 or y2 < y1 (expected x1, y1, x2, y2, not x, y, w, h)")
     return b, s
@@ -251,7 +255,8 @@ class Tracker:
         self._frame += 1
         f = self._frame
         dets, raw, input_rows = self._filter(boxes, raw)
-        self._detections_seen += len(dets)
+        n_dets = dets.boxes.shape[0]
+        self._detections_seen += n_dets
         frame = Frame(f, self.sequence, None if image is None else _loader(image, self.sequence))
         store = self._store
         mstate, astate = store.columns["motion"], store.columns["appearance"]
@@ -283,8 +288,8 @@ class Tracker:
             timers["refine"] += t2b - t2
             t2 = t2b
 
-        n_dets = len(dets)
         emb = None
+        view = None  # the store's view while no track is born or dropped (its arrays change in place)
         t3 = t2
 
         if n_tracks and n_dets:
@@ -294,7 +299,8 @@ class Tracker:
             md = motion.distance(mstate, cands, dets) if len(cands) else np.zeros(0)
             t5 = clock()
             timers["motion"] += t5 - t4
-            problem = AssociationInput(f, store.view(), pred, dets, cands, md, self._dof, None)
+            view = store.view()
+            problem = AssociationInput(f, view, pred, dets, cands, md, self._dof, None)
             if use_reid:
                 # ReID only where the association is ambiguous after motion gating (the stage says)
                 need = self._association.needs_appearance(problem) if len(cands) else None
@@ -334,7 +340,8 @@ class Tracker:
             timers["appearance"] += t9 - t8
 
         if n_dets:  # births
-            unmatched = np.ones(n_dets, dtype=bool)
+            unmatched = np.empty(n_dets, dtype=bool)  # np.ones costs 4x more on a frame's few boxes
+            unmatched.fill(True)
             unmatched[m_dets] = False
             if policy is not None and len(refined) and unmatched.any():  # NMS([B_t, D_t])
                 free = unmatched.nonzero()[0]  # a detection on a refined track's person starts nothing
@@ -353,11 +360,12 @@ class Tracker:
                     timers["appearance"] += clock() - t11
                 n_before = len(store)
                 store.add(len(new), f, cols)
+                view = None
                 m_rows = np.concatenate([m_rows, np.arange(n_before, len(store))])
                 m_dets = np.concatenate([m_dets, new])
         t12 = clock()
 
-        tracks = self._report(frame, dets, raw, input_rows, m_rows, m_dets, ended)
+        tracks = self._report(frame, view, dets, raw, input_rows, m_rows, m_dets, ended)
         end = clock()
         timers["lifecycle"] += end - t12
         self.timings.frames += 1
@@ -495,14 +503,17 @@ class Tracker:
         pred[rows[good]] = boxes[good]
         return pred, rows[good], rows[low]
 
-    def _report(self, frame: Frame, dets: Detections, raw: np.ndarray, input_rows: np.ndarray | None,
-                m_rows: np.ndarray, m_dets: np.ndarray, ended: np.ndarray = _EMPTY_IDX) -> Tracks:
-        """Rows of this frame for the offline result, the confirmed ones for the caller; deaths."""
+    def _report(self, frame: Frame, view: TrackView | None, dets: Detections, raw: np.ndarray,
+                input_rows: np.ndarray | None, m_rows: np.ndarray, m_dets: np.ndarray,
+                ended: np.ndarray = _EMPTY_IDX) -> Tracks:
+        """Rows of this frame for the offline result, the confirmed ones for the caller; deaths.
+        `view`: the store's current view if the caller holds one (None: made here)."""
         store = self._store
         f = frame.index
         if not len(store):
             return _no_tracks(f)
-        view = store.view()
+        if view is None:
+            view = store.view()
         lifecycle = self._lifecycle
         rep_rows = lifecycle.report(view, frame).nonzero()[0]
         tracks = None

@@ -201,6 +201,9 @@ def test_pipeline_by_name_and_camera_estimated_from_images(tmp_path, registry):
     (np.ones((1, 4)), np.array([np.nan]), "scores: NaN, infinite"),
     (np.array([[0.0, 0.0, np.inf, 1.0]]), np.ones(1), "boxes_xyxy: NaN, infinite"),
     (np.array([[10.0, 10.0, 5.0, 20.0]]), np.ones(1), "x2 < x1"),
+    (np.array([[np.nan, 10.0, 5.0, 20.0]]), np.ones(1), "boxes_xyxy: NaN, infinite"),  # NaN width too
+    (np.array([[1e155, 0.0, 1e155, 1.0]]), np.ones(1), "boxes_xyxy: NaN, infinite or absurdly large"),
+    (np.array([[0.0, 0.0, 1e154, 1.0]]), np.array([1e154]), "boxes_xyxy, scores: absurdly large"),  # each finite alone
 ])
 def test_bad_update_arguments_raise_value_error_naming_them(boxes, scores, message, registry):
     tracker = Tracker("kalman", frame_size=(640, 480), registry=registry)
