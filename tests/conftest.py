@@ -39,10 +39,11 @@ def torch_one_thread():
 
 @pytest.fixture(scope="session")
 def _reid_memo_store():
-    """The remembered ReID forward passes and weight fingerprints (by model) and the hit counts."""
+    """The remembered ReID forward passes (by torch model, or by the sha1 of an onnxruntime session's
+    graph), the models' weight fingerprints and the hit counts."""
     import weakref
 
-    return weakref.WeakKeyDictionary(), weakref.WeakKeyDictionary(), {"hits": 0, "misses": 0}
+    return weakref.WeakKeyDictionary(), {}, weakref.WeakKeyDictionary(), {"hits": 0, "misses": 0}
 
 
 @pytest.fixture
@@ -61,7 +62,7 @@ def reid_memo(_reid_memo_store, monkeypatch):
 
     original = ReidExtractor._forward
     original_onnx = ReidExtractor._forward_onnx
-    by_model, fingerprints, counts = _reid_memo_store
+    by_model, by_graph, fingerprints, counts = _reid_memo_store
 
     def fingerprint(model: torch.nn.Module) -> bytes:
         """sha1 of every weight and buffer, recomputed when a tensor is replaced or changed in place."""
@@ -74,12 +75,14 @@ def reid_memo(_reid_memo_store, monkeypatch):
 
     def remembered(method, backend: str, copy):
         def forward(self, batch):
-            # the onnxruntime session is exported from self.model at construction, so the model's
-            # weights identify what both backends compute
-            key = (backend, getattr(self, "precision", "float32"), fingerprint(self.model), str(self.device),
+            # torch: the model's weights identify what it computes; onnxruntime: the graph its session
+            # was made from at construction (shipped or exported)
+            graph = self.graph_digest
+            key = (backend, getattr(self, "precision", "float32"),
+                   fingerprint(self.model) if graph is None else graph, str(self.device),
                    batch.shape, batch.dtype.str,
                    hashlib.sha1(batch.tobytes()).digest())
-            memo = by_model.setdefault(self.model, {})
+            memo = by_model.setdefault(self.model, {}) if graph is None else by_graph.setdefault(graph, {})
             if key in memo:
                 counts["hits"] += 1
                 emb, vis = memo[key]

@@ -13,21 +13,61 @@ pytest.importorskip("onnxruntime")
 from helpers import ROOT, make_tud_clip, reid_frame_and_boxes  # noqa: E402
 from mifkit.errors import MifkitError  # noqa: E402
 from mifkit.reid.extract import ReidExtractor  # noqa: E402
-from mifkit.reid.quantize import INT8_INFO, INT8_MODEL, int8_model_bytes  # noqa: E402
+from mifkit.reid.packaged import GRAPHS, INPUT_SIZE, packaged_graph_bytes  # noqa: E402
 
 WEIGHTS = ROOT / "mifkit" / "weights"
 
 
-def test_the_packaged_int8_model_is_the_one_its_sidecar_describes():
-    info = json.loads((WEIGHTS / INT8_INFO).read_text(encoding="utf-8"))
-    data = int8_model_bytes()
+@pytest.mark.parametrize("precision", ["float32", "int8"])
+def test_each_packaged_graph_is_the_one_its_sidecar_describes(precision):
+    graph, sidecar = GRAPHS[precision]
+    info = json.loads((WEIGHTS / sidecar).read_text(encoding="utf-8"))
+    data = packaged_graph_bytes(precision)
     assert hashlib.sha256(data).hexdigest() == info["sha256"]
     assert info["source_weights_sha256"] == hashlib.sha256((WEIGHTS / "osnet_x0_25_msmt17.pth").read_bytes()).hexdigest()
-    assert len(data) < 1_000_000 and (WEIGHTS / INT8_MODEL).stat().st_size == len(data)
-    from mifkit.reid.osnet import INPUT_SIZE
-    from mifkit.reid.quantize import QUANTISED_INPUT_SIZE
+    assert len(data) < 1_000_000 and (WEIGHTS / graph).stat().st_size == len(data)
+    from mifkit.reid.osnet import INPUT_SIZE as TORCH_INPUT_SIZE
 
-    assert QUANTISED_INPUT_SIZE == INPUT_SIZE  # the torch-free validation's copy of the size
+    assert INPUT_SIZE == TORCH_INPUT_SIZE == (256, 128)
+
+
+def test_a_graph_that_does_not_match_its_sidecar_or_the_weights_is_refused(tmp_path, monkeypatch):
+    import mifkit.reid.packaged as packaged
+
+    for name in (*GRAPHS["float32"], packaged.PACKAGED_WEIGHTS):
+        (tmp_path / name).write_bytes((WEIGHTS / name).read_bytes())
+    monkeypatch.setattr(packaged, "_packaged", lambda name: tmp_path / name)
+    assert packaged.packaged_graph_bytes("float32") == (WEIGHTS / GRAPHS["float32"][0]).read_bytes()
+    graph = tmp_path / GRAPHS["float32"][0]
+    graph.write_bytes(graph.read_bytes() + b"\0")
+    with pytest.raises(MifkitError, match="does not match the sha256"):
+        packaged.packaged_graph_bytes("float32")
+    graph.write_bytes((WEIGHTS / GRAPHS["float32"][0]).read_bytes())
+    (tmp_path / packaged.PACKAGED_WEIGHTS).write_bytes(b"other weights")
+    with pytest.raises(MifkitError, match="built from other OSNet weights"):
+        packaged.packaged_graph_bytes("float32")
+    graph.unlink()
+    with pytest.raises(MifkitError, match="graph is missing"):
+        packaged.packaged_graph_bytes("float32")
+
+
+def test_the_shipped_float32_graph_is_what_the_exporter_makes_of_the_packaged_weights():
+    """The shipped graph replaces an in-memory export: the same bytes where the torch version is the
+    one it was exported with, and the same features as the torch model everywhere."""
+    import torch
+
+    from mifkit.reid.extract import export_onnx
+    from mifkit.reid.osnet import load_osnet
+
+    info = json.loads((WEIGHTS / GRAPHS["float32"][1]).read_text(encoding="utf-8"))
+    shipped = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
+    assert shipped._model is None  # no torch model was loaded for it
+    if info["exporter"].startswith(f"torch {torch.__version__} "):
+        assert export_onnx(load_osnet(None), INPUT_SIZE, False) == packaged_graph_bytes("float32")
+    frame, boxes = reid_frame_and_boxes()
+    by_torch, _ = ReidExtractor("osnet").embed(frame, boxes)
+    by_graph, _ = shipped.embed(frame, boxes)
+    assert (np.sum(by_torch * by_graph, axis=1) > 1 - 1e-5).all()
 
 
 def test_int8_features_follow_float32_and_do_not_depend_on_the_batch_split():

@@ -165,7 +165,7 @@ def test_the_onnx_export_is_made_once_per_model_weights_and_size(monkeypatch, sm
     with torch.no_grad():  # other weights: exported again, and the features follow them
         for p in b.model.parameters():
             p.mul_(0.5)
-    c = extract.onnx_session(b.model, b.input_size, True)
+    c = extract.ort_session(extract.onnx_graph(b.model, b.input_size, True))
     assert len(calls) == made + 2
     x = extract.to_model_array(np.full((1, *b.input_size, 3), 100, dtype=np.uint8))
     assert not np.array_equal(c.run(None, {"crops": x})[0], a.session.run(None, {"crops": x})[0])

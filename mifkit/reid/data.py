@@ -31,9 +31,7 @@ import numpy as np
 import torch
 
 from mifkit.errors import MifkitError
-
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+from mifkit.reid.packaged import IMAGENET_MEAN, IMAGENET_STD
 
 MARKET_NAME = re.compile(r"^(-?\d+)_c(\d+)s(\d+)_(\d+)_(\d+)\.jpg$")
 

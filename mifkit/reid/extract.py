@@ -13,9 +13,10 @@
   the full batch size, the paper's literal fixed-batch behaviour (same features, constant per-batch latency).
 * ``features`` is (N, 512) float32; ``visibility`` is (N,) float32 in [0, 1] for the paper model and ``None`` for
   OSNet.  ``num_threads`` calls ``torch.set_num_threads`` (a process-wide torch setting).
-* ``backend="onnxruntime"`` runs the same loaded model through onnxruntime instead of torch: the model is exported
-  to ONNX in memory (nothing is written to disk) and one CPU session runs it, a batch's crops split into
-  ``ort_threads`` shares run on as many threads at once (default: one per core).
+* ``backend="onnxruntime"`` runs the same model through onnxruntime instead of torch: the packaged OSNet at its own
+  input size runs its shipped ONNX graph (``mifkit.reid.packaged``: no torch import, no export at start-up); any
+  other model is exported to ONNX in memory (nothing is written to disk). One CPU session runs it, a batch's
+  crops split into ``ort_threads`` shares run on as many threads at once (default: one per core).
   On this project's 2-core CPU OSNet x0.25 costs about 8 ms per crop there against 10-25 ms in eager torch.  Its
   features agree with torch's to about 1e-6 (cosine >= 1 - 1e-5) but are not bit-identical, so the backend is part
   of what a result depends on.  onnxruntime's features do not depend on the batch a crop is in nor on the thread
@@ -32,16 +33,17 @@ import warnings
 import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
-import torch
-from torch.nn import functional as F
 
 from mifkit.errors import MifkitError
-from mifkit.reid.data import IMAGENET_MEAN, IMAGENET_STD, to_model_input
+from mifkit.reid.packaged import IMAGENET_MEAN, IMAGENET_STD, packaged_graph_bytes, uses_packaged_graph
 from mifkit.reid.quantize import int8_unsupported
+
+if TYPE_CHECKING:  # torch is imported where a torch model is used: a shipped ONNX graph needs none
+    import torch
 
 BACKENDS = ("torch", "onnxruntime")
 ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
@@ -75,13 +77,9 @@ def to_model_array(batch_bgr: np.ndarray) -> np.ndarray:
     return out
 
 
-def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool) -> Any:
-    """An onnxruntime CPU session running `model` (eval mode), exported in memory: nothing touches the disk.
-
-    The batch axis is dynamic, so one session serves every batch size. Each call runs on one thread (the
-    caller's): `ReidExtractor` parallelises by running shares of a batch on several threads at once (run is
-    thread-safe), which kept both cores busy where onnxruntime's own intra-op pool, waking per small op, left
-    most of the work on the calling thread of a loaded machine."""
+def onnx_graph(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool) -> bytes:
+    """`model` (eval mode) as an ONNX graph for onnxruntime, exported in memory: nothing touches the disk.
+    The batch axis is dynamic, so one session serves every batch size."""
     try:
         import onnx  # noqa: F401  # torch's TorchScript exporter needs it
         import onnxruntime  # noqa: F401
@@ -93,7 +91,7 @@ def onnx_session(model: torch.nn.Module, input_size: tuple[int, ...], has_visibi
     data = _EXPORTS.get(key)
     if data is None:
         data = _EXPORTS[key] = export_onnx(model, input_size, has_visibility)
-    return ort_session(data)
+    return data
 
 
 # ONNX exports by (architecture, config, input size, outputs, weights): the export costs about 1.5 s of
@@ -104,6 +102,8 @@ _EXPORTS: dict[tuple, bytes] = {}
 
 def weights_digest(model: torch.nn.Module) -> bytes:
     """sha1 of every weight and buffer of `model`, with its name, shape and dtype."""
+    import torch
+
     digest = hashlib.sha1()
     for name, tensor in model.state_dict().items():
         digest.update(name.encode())
@@ -114,6 +114,8 @@ def weights_digest(model: torch.nn.Module) -> bytes:
 
 def export_onnx(model: torch.nn.Module, input_size: tuple[int, ...], has_visibility: bool) -> bytes:
     """The model as ONNX bytes (inputs `crops` (n, 3, h, w), outputs `features` [, `visibility`])."""
+    import torch
+
     h, w = (int(v) for v in input_size)
     outputs = ["features", "visibility"] if has_visibility else ["features"]
     kwargs: dict[str, Any] = {}
@@ -131,7 +133,10 @@ def export_onnx(model: torch.nn.Module, input_size: tuple[int, ...], has_visibil
 
 
 def ort_session(model_bytes: bytes) -> Any:
-    """One single-threaded CPU session: the extractor runs shares of a batch on its own threads."""
+    """One single-threaded CPU session. Each call runs on the caller's thread: `ReidExtractor` parallelises
+    by running shares of a batch on several threads at once (run is thread-safe), which kept both cores
+    busy where onnxruntime's own intra-op pool, waking per small op, left most of the work on the calling
+    thread of a loaded machine."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -178,43 +183,65 @@ class ReidExtractor:
         if num_threads is not None:
             if num_threads < 1:
                 raise MifkitError("num_threads must be >= 1", key="num_threads")
+            import torch
+
             torch.set_num_threads(int(num_threads))
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise MifkitError("CUDA requested but not available", key="device")
+        if device.startswith("cuda"):
+            import torch
+
+            if not torch.cuda.is_available():
+                raise MifkitError("CUDA requested but not available", key="device")
+        if model not in ("osnet", "mifnet"):
+            raise MifkitError(f"unknown re-id model {model!r} (osnet or mifnet)", key="model")
         self.kind = model
-        self.device = torch.device(device)
+        self.weights = weights
+        self.device = device
         self.batch_size = int(batch_size)
         self.pad_last = bool(pad_last)
-        self.model: torch.nn.Module
+        self._model: torch.nn.Module | None = None
         self.input_size: tuple[int, ...]
+        self.has_visibility = model == "mifnet"
         if model == "osnet":
-            from mifkit.reid.osnet import INPUT_SIZE, load_osnet
-            self.model = load_osnet(weights)
+            from mifkit.reid.packaged import INPUT_SIZE
+
             self.input_size = INPUT_SIZE
-            self.has_visibility = False
-        elif model == "mifnet":
-            from mifkit.reid.checkpoint import load_mifnet
-            self.model, self.checkpoint = load_mifnet(weights)
-            self.input_size = tuple(self.model.config.input_size)
-            self.has_visibility = True
-        else:
-            raise MifkitError(f"unknown re-id model {model!r} (osnet or mifnet)", key="model")
+        else:  # the paper model's crop size is in its checkpoint
+            self.input_size = tuple(self.model.config.input_size)  # type: ignore[union-attr,arg-type]
         if input_size is not None:  # another crop size than the model was trained with
             self.input_size = (int(input_size[0]), int(input_size[1]))
-        self.model.to(self.device).eval()
         self.feature_dim = 512
         self.last_valid = np.zeros(0, dtype=bool)
         self.backend = backend
         self.precision = precision
-        if precision == "int8":
-            from mifkit.reid.quantize import int8_model_bytes
-
-            self.session = ort_session(int8_model_bytes())
+        # sha1 of the ONNX graph the session runs (None: torch runs the model)
+        self.graph_digest: bytes | None = None
+        self.session: Any = None
+        if backend == "onnxruntime":
+            if uses_packaged_graph(model, weights, backend, input_size):
+                graph = packaged_graph_bytes(precision)  # shipped: no torch, no export
+            else:
+                graph = onnx_graph(self.model, self.input_size, self.has_visibility)
+            self.graph_digest = hashlib.sha1(graph).digest()
+            self.session = ort_session(graph)
         else:
-            self.session = None if backend == "torch" else onnx_session(self.model, self.input_size,
-                                                                        self.has_visibility)
+            self.model.to(self.device).eval()
         self.ort_threads = int(ort_threads) if ort_threads else (os.cpu_count() or 1)
         self._pool: ThreadPoolExecutor | None = None
+
+    @property
+    def model(self) -> torch.nn.Module:
+        """The torch model (loaded on first use: a shipped ONNX graph needs none)."""
+        if self._model is None:
+            if self.kind == "osnet":
+                from mifkit.reid.osnet import load_osnet
+
+                self._model = load_osnet(self.weights)
+            else:
+                from mifkit.reid.checkpoint import load_mifnet
+
+                self._model, self.checkpoint = load_mifnet(self.weights)
+            self._model.to(self.device).eval()
+        return self._model
 
     @classmethod
     def from_model(cls, model: torch.nn.Module, input_size: tuple[int, int], has_visibility: bool, *,
@@ -222,28 +249,35 @@ class ReidExtractor:
         """Wrap an in-memory model (e.g. during training or evaluation)."""
         self = cls.__new__(cls)
         self.kind = "custom"
-        self.device = torch.device(device)
+        self.weights = None
+        self.device = device
         self.batch_size = int(batch_size)
         self.pad_last = bool(pad_last)
-        self.model = model.to(self.device).eval()
+        self._model = model.to(device).eval()
         self.input_size = tuple(input_size)
         self.has_visibility = has_visibility
         self.feature_dim = 512
         self.last_valid = np.zeros(0, dtype=bool)
         self.backend = "torch"
         self.precision = "float32"
+        self.graph_digest = None
         self.session = None
         return self
 
     # ------------------------------------------------------------------ core
     def _forward(self, batch: np.ndarray) -> tuple[torch.Tensor, torch.Tensor | None]:
-        x = to_model_input(batch).to(self.device)
-        out = self.model(x)
-        if self.has_visibility:
-            emb, vis = out
-        else:
-            emb, vis = out, None
-        return F.normalize(emb.float(), dim=1), vis
+        import torch
+        from torch.nn import functional as F
+
+        from mifkit.reid.data import to_model_input
+
+        with torch.inference_mode():
+            out = self.model(to_model_input(batch).to(self.device))
+            if self.has_visibility:
+                emb, vis = out
+            else:
+                emb, vis = out, None
+            return F.normalize(emb.float(), dim=1), vis
 
     def _run_onnx(self, batch: np.ndarray) -> list[np.ndarray]:
         return self.session.run(None, {"crops": to_model_array(batch)})
@@ -267,7 +301,6 @@ class ReidExtractor:
         emb = emb / np.maximum(np.linalg.norm(emb, axis=1, keepdims=True), np.float32(1e-12))
         return emb, (out[1] if self.has_visibility else None)
 
-    @torch.inference_mode()
     def embed_resized(self, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Embed crops already resized to the model input: (N, H, W, 3) uint8 BGR."""
         forward = self._forward_onnx if self.session is not None else self._forward_numpy

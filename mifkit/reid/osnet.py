@@ -16,7 +16,6 @@ Written from the paper and the key/shape list of the torchreid checkpoints, so t
 
 from __future__ import annotations
 
-import hashlib
 from importlib import resources
 from pathlib import Path
 
@@ -25,14 +24,17 @@ from torch import nn
 from torch.nn import functional as F
 
 from mifkit.errors import MifkitError
+from mifkit.reid.packaged import (  # noqa: F401  # re-exported: where callers import them from
+    INPUT_SIZE,
+    PACKAGED_SHA256,
+    PACKAGED_WEIGHTS,
+    packaged_weights_path,
+    packaged_weights_sha256,
+)
 
 #: Channel widths of OSNet x0.25 (stem, stage 2, stage 3, stage 4).
 X0_25_CHANNELS = (16, 64, 96, 128)
 #: File name of the checkpoint shipped inside the package (``mifkit/weights``).
-PACKAGED_WEIGHTS = "osnet_x0_25_msmt17.pth"
-PACKAGED_SHA256 = "6f57607fed9f502b9efed546108132ee715df5a5b6e6932c6269bacb47f59f99"
-#: Input size (height, width) the checkpoints were trained with.
-INPUT_SIZE = (256, 128)
 
 
 class ConvLayer(nn.Module):
@@ -154,11 +156,6 @@ class OSNet(nn.Module):
         return self.classifier(v), v
 
 
-def packaged_weights_path():
-    """A traversable for the OSNet x0.25 MSMT17 checkpoint shipped in ``mifkit/weights``."""
-    return resources.files("mifkit").joinpath("weights", PACKAGED_WEIGHTS)
-
-
 def _read_state_dict(path: str | Path | None) -> dict[str, torch.Tensor]:
     if path is None:
         ref = packaged_weights_path()
@@ -190,11 +187,6 @@ def load_osnet(path: str | Path | None = None) -> OSNet:
     except RuntimeError as exc:
         raise MifkitError(f"weights do not match OSNet x0.25: {exc}", file=str(path or PACKAGED_WEIGHTS)) from exc
     return model.eval()
-
-
-def packaged_weights_sha256() -> str:
-    with resources.as_file(packaged_weights_path()) as real:
-        return hashlib.sha256(Path(real).read_bytes()).hexdigest()
 
 
 def init_weights(model: nn.Module) -> None:

@@ -5,7 +5,8 @@ Static QDQ quantisation (onnxruntime.quantization): weights int8 per output chan
 with ranges from the 99.99th percentile of `CALIBRATION_CROPS` Market-1501 training crops (drawn with
 `CALIBRATION_SEED`). The calibration method was chosen by feature agreement with the float32 model on
 Market-1501's `val/` crops, not on any tracking sequence (docs/results.md, "ReID in int8"). The sidecar
-JSON records what the file was built from; `int8_model_bytes` refuses a file built from other weights.
+JSON records what the file was built from; `mifkit.reid.packaged.packaged_graph_bytes` refuses a file
+built from other weights.
 
     python scripts/quantize_reid.py --market ../shared/data/market1501 --out DIR
 """
@@ -15,44 +16,19 @@ from __future__ import annotations
 import hashlib
 import json
 import tempfile
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mifkit.errors import MifkitError
+from mifkit.reid.packaged import GRAPHS, INPUT_SIZE, PACKAGED_WEIGHTS
 
-INT8_MODEL = "osnet_x0_25_msmt17_int8.onnx"
-INT8_INFO = "osnet_x0_25_msmt17_int8.json"
+INT8_MODEL, INT8_INFO = GRAPHS["int8"]
 CALIBRATION_CROPS = 256
 CALIBRATION_SEED = 0
 CALIBRATION_PERCENTILE = 99.99
 PRECISIONS = ("float32", "int8")
-# the crop size the int8 graph was built at: OSNet's (mifkit.reid.osnet.INPUT_SIZE; a test checks they agree)
-QUANTISED_INPUT_SIZE = (256, 128)
-
-
-def _packaged(name: str):
-    return resources.files("mifkit") / "weights" / name
-
-
-def int8_model_bytes() -> bytes:
-    """The packaged int8 OSNet, checked against its sidecar and the packaged float32 weights."""
-    from mifkit.reid.osnet import packaged_weights_sha256
-
-    model_ref, info_ref = _packaged(INT8_MODEL), _packaged(INT8_INFO)
-    if not model_ref.is_file() or not info_ref.is_file():
-        raise MifkitError(f"the packaged int8 OSNet is missing ({INT8_MODEL}, {INT8_INFO})",
-                          key="reid.params.precision")
-    data = model_ref.read_bytes()
-    info = json.loads(info_ref.read_text(encoding="utf-8"))
-    if hashlib.sha256(data).hexdigest() != info.get("sha256"):
-        raise MifkitError(f"{INT8_MODEL} does not match the sha256 in {INT8_INFO}", key="reid.params.precision")
-    if info.get("source_weights_sha256") != packaged_weights_sha256():
-        raise MifkitError(f"{INT8_MODEL} was built from other OSNet weights than the packaged ones: rebuild it "
-                          "with scripts/quantize_reid.py", key="reid.params.precision")
-    return data
 
 
 def int8_unsupported(model: str, weights, backend: str, input_size, precision: str) -> tuple[str, str] | None:
@@ -69,8 +45,8 @@ def int8_unsupported(model: str, weights, backend: str, input_size, precision: s
         return "weights", "precision int8 runs the packaged quantised OSNet: leave weights null"
     if backend != "onnxruntime":
         return "backend", "precision int8 runs on onnxruntime: set backend: onnxruntime"
-    if input_size is not None and tuple(int(v) for v in input_size) != QUANTISED_INPUT_SIZE:
-        h, w = QUANTISED_INPUT_SIZE
+    if input_size is not None and tuple(int(v) for v in input_size) != INPUT_SIZE:
+        h, w = INPUT_SIZE
         return "input_size", f"precision int8 was quantised at {h}x{w}: leave input_size null"
     return None
 
@@ -99,7 +75,8 @@ def build_int8(market: Path, out_dir: Path) -> tuple[Path, Path]:
 
     from mifkit.io.atomic import atomic_write_bytes, atomic_write_text
     from mifkit.reid.extract import export_onnx, to_model_array
-    from mifkit.reid.osnet import INPUT_SIZE, load_osnet, packaged_weights_sha256
+    from mifkit.reid.osnet import load_osnet
+    from mifkit.reid.packaged import packaged_weights_sha256
 
     files = calibration_files(market)
     h, w = INPUT_SIZE
@@ -133,7 +110,7 @@ def build_int8(market: Path, out_dir: Path) -> tuple[Path, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     info = {
         "sha256": hashlib.sha256(data).hexdigest(),
-        "source_weights": "osnet_x0_25_msmt17.pth",
+        "source_weights": PACKAGED_WEIGHTS,
         "source_weights_sha256": packaged_weights_sha256(),
         "calibration": {"data": "Market-1501 train/ crops", "crops": CALIBRATION_CROPS, "seed": CALIBRATION_SEED,
                         "method": f"percentile {CALIBRATION_PERCENTILE}", "files_sha256":

@@ -4,7 +4,8 @@
 `mifnet` with the paper's occlusion-aware model (appearance + visibility branch), checkpoint
 `mifkit/weights/mifnet_market.pt` unless `weights` points elsewhere. Both go through
 `mifkit.reid.extract.ReidExtractor` (crop, resize, fixed-size batches of `batch_size`), run by torch or, with
-`backend: onnxruntime`, by an onnxruntime session of the same model exported in memory.
+`backend: onnxruntime`, by an onnxruntime session: of the graph shipped for the packaged OSNet at its own
+input size (no torch at all), else of the model exported in memory.
 
 A stage instance lives for one sequence, but loading a model is expensive, so the extractor is kept
 in a module-level cache keyed by (model, weights file, device, batch size): every sequence of a run
@@ -41,8 +42,8 @@ class NoReID(ReIDStage[NoParams]):
 class ReIDParams:
     weights: str | None = param(None, "model weights file; null = the checkpoint shipped in the mifkit package")
     batch_size: int = param(26, "crops per forward pass (the paper's fixed batch size is 26)", ge=1)
-    num_threads: int | None = param(None, "torch CPU threads (process-wide torch.set_num_threads); "
-                                          "null = leave torch's setting alone", ge=1)
+    num_threads: int | None = param(None, "backend torch: torch CPU threads (process-wide "
+                                          "torch.set_num_threads); null = leave torch's setting alone", ge=1)
     device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
     backend: Literal["torch", "onnxruntime"] = param(
         "onnxruntime", "what runs the model: onnxruntime (CPU; the loaded model exported to ONNX in memory at "
@@ -109,15 +110,19 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
         if params.backend == "onnxruntime":
             import importlib.util
 
-            # onnx too: torch's exporter builds the model through it
-            missing = [name for name in ("onnxruntime", "onnx") if importlib.util.find_spec(name) is None]
+            from mifkit.reid.packaged import uses_packaged_graph
+
+            # onnx too where torch's exporter builds the graph (any model but the shipped one)
+            shipped = uses_packaged_graph(cls.model, params.weights, params.backend, params.input_size)
+            needed = ("onnxruntime",) if shipped else ("onnxruntime", "onnx")
+            missing = [name for name in needed if importlib.util.find_spec(name) is None]
             if missing:
                 raise MifkitError(f"backend onnxruntime needs {' and '.join(missing)}, not installed: "
                                   "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')", key="backend")
 
     def __init__(self, params: ReIDParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
-        if params.num_threads is not None:
+        if params.num_threads is not None and params.backend == "torch":  # onnxruntime: ort_threads
             import torch
 
             torch.set_num_threads(int(params.num_threads))
