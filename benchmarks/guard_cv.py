@@ -1,5 +1,7 @@
-"""Leave-one-sequence-out choice of the ECC `WarpGuard`'s `still_below` / `max_iou_drop` (docs/results.md,
-"The guard's two settings chosen by leave-one-sequence-out").
+"""Leave-one-sequence-out choice of the ECC `WarpGuard`'s stillness settings: the per-frame deadband
+`still_below` and the windowed stillness test (`still_window` N, `still_window_below` px); docs/results.md,
+"The windowed stillness test chosen by leave-one-sequence-out" (and, for the earlier grid over
+`still_below` x `max_iou_drop`, "The guard's two settings chosen by leave-one-sequence-out").
 
     python benchmarks/guard_cv.py --data DIR --out runs/guard_cv [--pipeline mi]
 
@@ -10,7 +12,14 @@ recording every guard call, and every grid cell replays the recorded calls throu
 own parameters (no image decoded). The replay of the shipped cell is checked byte for byte against
 the recorded real run. For each sequence the cell with the best combined HOTA on the others is
 picked (ties: the shipped cell if among them, else the first in grid order) and its figure on the
-held-out sequence reported beside no camera motion. Writes OUT/<pipeline>/<cell>/ results and cv.json.
+held-out sequence reported beside no camera motion. A second rule ("goal") picks the same way among
+the cells that meet the issue's goal (never more than 0.5 HOTA below no camera motion, better on the
+moving clips MOT16-05/10/11/13) on every other sequence. Writes OUT/<pipeline>/<cell>/ and cv.json.
+
+The grid: `still_below` in {0, 0.5, 1, 2} px with the window off, plus `still_below` in {0, 1} x
+N in {5, 15} x `still_window_below` in {1.5, 2, 2.5, 3} px (20 cells), `max_iou_drop` at the shipped
+0.25 throughout (on these sequences it rejected no frame at 0.25 or 0.4). A cell is named
+s<still_below>_w<N>[_b<still_window_below>].
 """
 import argparse
 import itertools
@@ -35,9 +44,11 @@ cli.add_argument("--out", required=True, type=Path)
 cli.add_argument("--pipeline", default="mi")
 args = cli.parse_args()
 DATA = args.data
-STILL = (0.0, 0.5, 1.0, 2.0)
-DROP = (0.15, 0.25, 0.4)
-SHIPPED = (1.0, 0.25)
+DROP = 0.25  # max_iou_drop, the shipped value, in every cell
+# (still_below, still_window, still_window_below); still_window_below is None where the window is off
+CELLS = ([(s, 0, None) for s in (0.0, 0.5, 1.0, 2.0)]
+         + list(itertools.product((0.0, 1.0), (5, 15), (1.5, 2.0, 2.5, 3.0))))
+SHIPPED = (1.0, 0, None)
 PIPE = args.pipeline
 OUT = args.out / PIPE
 
@@ -72,8 +83,15 @@ def recording_call(self, A, width, height, prev_boxes, boxes):
     return orig_call(self, A, width, height, prev_boxes, boxes)
 
 
-def cell_overrides(still, drop):
-    return ["camera.use=ecc", f"camera.params.still_below={still}", f"camera.params.max_iou_drop={drop}"]
+def cell_overrides(still, window, below):
+    out = ["camera.use=ecc", f"camera.params.still_below={still}", f"camera.params.max_iou_drop={DROP}",
+           f"camera.params.still_window={window}"]
+    return out if below is None else out + [f"camera.params.still_window_below={below}"]
+
+
+def cell_name(c) -> str:
+    still, window, below = c
+    return f"s{still}_w{window}" + ("" if below is None else f"_b{below}")
 
 
 if not rec_path.exists():
@@ -99,22 +117,22 @@ def replay_estimate(self, frame, detections):
 
 
 cam.EccCamera.estimate = replay_estimate
-for still, drop in itertools.product(STILL, DROP):
-    d = OUT / f"s{still}_d{drop}"
+for c in CELLS:
+    d = OUT / cell_name(c)
     if not (d / "stats.json").exists():
-        run_all(d, cell_overrides(still, drop))
+        run_all(d, cell_overrides(*c))
 if not (OUT / "nocam" / "stats.json").exists():
     run_all(OUT / "nocam", ["camera.use=none"])
 
 # byte check of the replay against the real run
 for n in names:
     a = (OUT / "real_shipped" / f"{n}.txt").read_bytes()
-    b = (OUT / f"s{SHIPPED[0]}_d{SHIPPED[1]}" / f"{n}.txt").read_bytes()
+    b = (OUT / cell_name(SHIPPED) / f"{n}.txt").read_bytes()
     assert a == b, f"replay differs from the real run on {n}"
 print("replay of the shipped cell byte-identical to the real ECC run on all", len(names), "sequences")
 
-cells = list(itertools.product(STILL, DROP))
-raw = {c: evaluate_raw(OUT / f"s{c[0]}_d{c[1]}", DATA) for c in cells}
+cells = CELLS
+raw = {c: evaluate_raw(OUT / cell_name(c), DATA) for c in cells}
 raw_none = evaluate_raw(OUT / "nocam", DATA)
 metric = "HOTA"
 
@@ -123,28 +141,54 @@ def m(r, seqs, key=metric):
     return combined_metric(r, seqs, key)
 
 
-rows = []
-for s in names:
-    train = [n for n in names if n != s]
-    scores = {c: m(raw[c], train) for c in cells}
-    best = max(scores.values())
-    # ties: the shipped cell if it is among the best, else the first in grid order
-    tied = [c for c in cells if scores[c] >= best - 1e-9]
-    pick = SHIPPED if SHIPPED in tied else tied[0]
-    rows.append({"sequence": s, "pick": pick, "train_hota": scores[pick], "tied": len(tied),
-                 "heldout": [m(raw[pick], [s], k) for k in ("HOTA", "IDF1", "MOTA")],
-                 "shipped": [m(raw[SHIPPED], [s], k) for k in ("HOTA", "IDF1", "MOTA")],
-                 "nocam": [m(raw_none, [s], k) for k in ("HOTA", "IDF1", "MOTA")]})
-picked_raw = {r["sequence"]: raw[r["pick"]][r["sequence"]] for r in rows}
-loso = [m(picked_raw, names, k) for k in ("HOTA", "IDF1", "MOTA")]
-print("LOSO picks, combined over the held-out figures:", loso)
-grid = {f"s{c[0]}_d{c[1]}": [m(raw[c], names, k) for k in ("HOTA", "IDF1", "MOTA")] for c in cells}
-per_seq = {f"s{c[0]}_d{c[1]}": {n: m(raw[c], [n]) for n in names} for c in cells}
-res = {"loso_combined": loso, "rows": rows, "grid_all": grid,
-       "nocam_all": [m(raw_none, names, k) for k in ("HOTA", "IDF1", "MOTA")], "per_seq_hota": per_seq}
+KEYS = ("HOTA", "IDF1", "MOTA")
+MOVING = {"MOT16-05-30", "MOT16-10-30", "MOT16-11-30", "MOT16-13-30"}  # the moving-camera clips
+per_seq = {c: {n: m(raw[c], [n]) for n in names} for c in cells}
+none_seq = {n: m(raw_none, [n]) for n in names}
+
+
+def meets_goal(c, seqs) -> bool:
+    """The issue's goal on `seqs`: never more than 0.5 HOTA below no camera motion, better on the moving clips."""
+    return (all(per_seq[c][n] >= none_seq[n] - 0.5 for n in seqs)
+            and all(per_seq[c][n] > none_seq[n] for n in seqs if n in MOVING))
+
+
+def loso(rule: str) -> list[dict]:
+    """Rule "best": the best combined HOTA on the other sequences. Rule "goal": the same among the cells
+    that meet the goal on every one of the other sequences (none: rule "best")."""
+    rows = []
+    for s in names:
+        train = [n for n in names if n != s]
+        cand = [c for c in cells if meets_goal(c, train)] if rule == "goal" else []
+        cand = cand or cells
+        scores = {c: m(raw[c], train) for c in cand}
+        best = max(scores.values())
+        # ties: the shipped cell if it is among the best, else the first in grid order
+        tied = [c for c in cand if scores[c] >= best - 1e-9]
+        pick = SHIPPED if SHIPPED in tied else tied[0]
+        rows.append({"sequence": s, "pick": pick, "pick_name": cell_name(pick), "train_hota": scores[pick],
+                     "tied": len(tied), "candidates": len(cand),
+                     "heldout": [m(raw[pick], [s], k) for k in KEYS],
+                     "shipped": [m(raw[SHIPPED], [s], k) for k in KEYS],
+                     "nocam": [m(raw_none, [s], k) for k in KEYS]})
+    return rows
+
+
+res: dict = {"grid_all": {cell_name(c): [m(raw[c], names, k) for k in KEYS] for c in cells},
+             "nocam_all": [m(raw_none, names, k) for k in KEYS],
+             "per_seq_hota": {cell_name(c): per_seq[c] for c in cells},
+             "meets_goal_on_all": [cell_name(c) for c in cells if meets_goal(c, names)]}
+for rule in ("best", "goal"):
+    rows = loso(rule)
+    picked_raw = {r["sequence"]: raw[r["pick"]][r["sequence"]] for r in rows}
+    combined = [m(picked_raw, names, k) for k in KEYS]
+    res[rule] = {"loso_combined": combined, "rows": rows}
+    print(f"rule {rule!r}: LOSO picks, combined over the held-out figures:", [f"{v:.2f}" for v in combined])
+    for r in rows:
+        print(" ", r["sequence"], r["pick_name"], f"tied={r['tied']}", f"candidates={r['candidates']}",
+              "held-out", [f"{v:.2f}" for v in r["heldout"]], "shipped", [f"{v:.2f}" for v in r["shipped"]],
+              "none", [f"{v:.2f}" for v in r["nocam"]])
 (OUT / "cv.json").write_text(json.dumps(res, indent=1, default=list))
-for r in rows:
-    print(r["sequence"], r["pick"], f"tied={r['tied']}", "held-out", [f"{v:.2f}" for v in r["heldout"]],
-          "shipped", [f"{v:.2f}" for v in r["shipped"]], "none", [f"{v:.2f}" for v in r["nocam"]])
-print("grid on all sequences:", json.dumps(grid))
+print("grid on all sequences:", json.dumps(res["grid_all"]))
+print("cells meeting the goal on all sequences:", res["meets_goal_on_all"])
 print("no camera, all sequences:", res["nocam_all"])

@@ -111,3 +111,92 @@ def test_sub_threshold_motion_is_taken_as_a_still_camera():
     np.testing.assert_array_equal(guard(pan, W, H, None, None), pan)
     assert guard.still == 1 and guard.fallbacks == 0
     np.testing.assert_array_equal(WarpGuard()(jitter, W, H, None, None), jitter)  # 0: kept as estimated
+
+
+def _pan(tx: float) -> np.ndarray:
+    return similarity(1.0, 0.0, tx, 0.0)  # a translation: every corner moves by |tx|
+
+
+# A static camera whose estimate walking people drag by 1.2-2.6 px (TUD-Campus: median 1.8, max 2.8 px),
+# with single frames above 2 px; every prefix and every 5-frame window has its median below 2 px.
+DRAG = [1.4, -1.6, 2.4, 1.3, -1.8, 2.6, 1.5, -1.2, 2.2, 1.7, -1.4, 2.5, 1.6, -1.3, 1.9]
+# A slow steady pan of about 2.5 px per frame, with single frames below 2 px.
+PAN = [2.5, 2.7, 1.8, 2.4, 2.6, 1.9, 2.5, 2.3, 1.7, 2.6, 2.8, 2.4, 1.8, 2.5, 2.6]
+
+
+def test_windowed_stillness_keeps_a_dragged_static_camera_still():
+    guard = WarpGuard(still_below=1.0, still_window=5, still_window_below=2.0)
+    outs = [guard(_pan(t), W, H, None, None) for t in DRAG]
+    for out in outs:
+        np.testing.assert_array_equal(out, np.eye(2, 3))
+    assert guard.still == len(DRAG) and guard.fallbacks == 0
+    # the failure the window fixes: a per-frame deadband of 2 px passes exactly the worst-dragged frames
+    per_frame = WarpGuard(still_below=2.0)
+    passed = [t for t in DRAG if not np.array_equal(per_frame(_pan(t), W, H, None, None), np.eye(2, 3))]
+    assert passed == [2.4, 2.6, 2.2, 2.5]
+
+
+def test_windowed_stillness_passes_a_slow_steady_pan():
+    guard = WarpGuard(still_below=1.0, still_window=5, still_window_below=2.0)
+    for t in PAN:
+        np.testing.assert_array_equal(guard(_pan(t), W, H, None, None), _pan(t))  # also the 1.7-1.9 px frames
+    assert guard.still == 0
+    per_frame = WarpGuard(still_below=2.0)  # the per-frame deadband at the same bound zeroes the slow frames
+    assert sum(np.array_equal(per_frame(_pan(t), W, H, None, None), np.eye(2, 3)) for t in PAN) == 4
+
+
+def test_stillness_window_is_the_last_n_trusted_warps():
+    """Still (0.3 px) for 8 frames, then a 4 px pan: with N = 5 the median flips on the 3rd pan frame
+    (3 of the last 5 are pan), not before (the current frame alone would flip on the 1st, the whole
+    history on the 9th); failed frames neither enter the window nor push anything out of it."""
+    guard = WarpGuard(still_window=5, still_window_below=2.0)  # no per-frame deadband: the window alone
+    for _ in range(8):
+        np.testing.assert_array_equal(guard(_pan(0.3), W, H, None, None), np.eye(2, 3))
+    outs = [guard(_pan(4.0), W, H, None, None)]
+    outs.append(guard(None, W, H, None, None))  # ECC failed: the fallback, the window unchanged
+    outs += [guard(_pan(4.0), W, H, None, None) for _ in range(4)]
+    still = [np.array_equal(o, np.eye(2, 3)) for o in outs]
+    assert still == [True, True, True, False, False, False]
+    assert guard.still == 8 + 2 and guard.failed == 1 and guard.fallbacks == 1
+    # back to still: the pan frames leave the window one by one
+    outs = [guard(_pan(0.3), W, H, None, None) for _ in range(4)]
+    assert [np.array_equal(o, np.eye(2, 3)) for o in outs] == [False, False, True, True]
+    np.testing.assert_array_equal(outs[0], _pan(0.3))  # returned as estimated while the window says "moving"
+    guard.reset()  # a new sequence starts with an empty window: a pan is trusted at once
+    np.testing.assert_array_equal(guard(_pan(4.0), W, H, None, None), _pan(4.0))
+
+
+def test_window_off_by_default_and_validated():
+    guard = WarpGuard(still_below=1.0)
+    assert guard.still_window == 0
+    np.testing.assert_array_equal(guard(_pan(1.5), W, H, None, None), _pan(1.5))
+    for bad in ({"still_window": -1}, {"still_window": 2.5}, {"still_window": True},
+                {"still_window_below": -0.1}, {"still_window_below": float("nan")}):
+        with pytest.raises(ValueError, match="still_window"):
+            WarpGuard(**bad)
+
+
+def test_ecc_stage_passes_the_window_settings_and_validates_them():
+    from mifkit.errors import MifkitError
+    from mifkit.params import build_params
+    from mifkit.stages import SequenceInfo
+    from mifkit_plugins.camera import EccCamera, EccParams
+
+    assert EccParams().still_window == 0  # the shipped default: off
+    params = build_params(EccParams, {"still_window": 7, "still_window_below": 1.5}, prefix="camera.params")
+    guard = EccCamera(params, SequenceInfo("SYN", 30.0, 3, W, H)).ecc.guard
+    assert guard is not None and (guard.still_window, guard.still_window_below) == (7, 1.5)
+    for bad in ({"still_window": -1}, {"still_window_below": -1.0}):
+        with pytest.raises(MifkitError):
+            build_params(EccParams, bad, prefix="camera.params")
+
+
+def test_warps_under_the_per_frame_deadband_still_enter_the_window():
+    """The window reads every trusted raw warp, also those the per-frame deadband already zeroes: after
+    8 still frames (0.3 px, under `still_below`) a 4 px pan needs 3 frames to outvote them, as above."""
+    guard = WarpGuard(still_below=1.0, still_window=5, still_window_below=2.0)
+    for _ in range(8):
+        guard(_pan(0.3), W, H, None, None)
+    outs = [guard(_pan(4.0), W, H, None, None) for _ in range(4)]
+    assert [np.array_equal(o, np.eye(2, 3)) for o in outs] == [True, True, False, False]
+    assert guard.still == 10

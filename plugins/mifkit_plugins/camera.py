@@ -309,13 +309,26 @@ class WarpGuard:
     (counted in `still`): that is below what ECC can tell from noise (0.1-0.4 px from the reference on
     static cameras), and a motion model reading the camera's speed from the warp (MI's Ic) should see a
     still camera there, not jitter. 0 keeps every warp as estimated.
+
+    The windowed stillness test (`still_window` N > 0) also returns the identity when the median corner
+    motion of the last N trusted warps, this frame's included, is below `still_window_below` pixels
+    (counted in `still` too). It is causal (only this and earlier frames; fewer than N at the start of a
+    sequence) and reads the raw warps, before any deadband. A static camera whose estimate walking people
+    drag by 1-2 px, with single frames above the per-frame deadband, stays still; a slow steady pan,
+    whose every frame moves the corners, passes. Rejected and failed frames do not enter the window.
+    0 (the default) turns the test off.
     """
 
     def __init__(self, max_scale_change: float = 0.05, max_anisotropy: float = 0.05, max_rotation: float = 3.0,
                  max_translation: float = 0.1, max_iou_drop: float = 0.25, min_boxes: int = 3,
-                 fallback: str = "identity", max_repeat: int = 5, still_below: float = 0.0) -> None:
+                 fallback: str = "identity", max_repeat: int = 5, still_below: float = 0.0,
+                 still_window: int = 0, still_window_below: float = 2.0) -> None:
         if fallback not in ("identity", "previous"):
             raise ValueError(f"fallback must be 'identity' or 'previous', got {fallback!r}")
+        if isinstance(still_window, bool) or int(still_window) != still_window or still_window < 0:
+            raise ValueError(f"still_window must be a non-negative integer, got {still_window!r}")
+        if not still_window_below >= 0:
+            raise ValueError(f"still_window_below must be >= 0, got {still_window_below!r}")
         self.max_scale_change = float(max_scale_change)
         self.max_anisotropy = float(max_anisotropy)
         self.max_rotation = float(max_rotation)
@@ -325,6 +338,8 @@ class WarpGuard:
         self.fallback = fallback
         self.max_repeat = int(max_repeat)
         self.still_below = float(still_below)
+        self.still_window = int(still_window)
+        self.still_window_below = float(still_window_below)
         self.still = 0
         self.failed = 0  # frames ECC itself failed on (counted by the estimator as failures too)
         self.implausible = 0
@@ -335,6 +350,17 @@ class WarpGuard:
     def reset(self) -> None:
         self._last: np.ndarray | None = None
         self._repeats = 0
+        # corner motions (px) of the last `still_window` trusted warps, a ring buffer; `_seen` counts them all
+        self._motions = np.zeros(max(self.still_window, 1), dtype=np.float64)
+        self._seen = 0
+
+    def window_still(self, motion: float) -> bool:
+        """Record this trusted warp's corner motion; True when the median over the window is below the bound."""
+        if self.still_window <= 0:
+            return False
+        self._motions[self._seen % self.still_window] = motion
+        self._seen += 1
+        return bool(np.median(self._motions[:min(self._seen, self.still_window)]) < self.still_window_below)
 
     def plausible(self, A: np.ndarray, width: int, height: int) -> bool:
         scale, aniso, rot, shift = warp_plausibility(A, width, height)
@@ -364,9 +390,13 @@ class WarpGuard:
             A = None
         if A is not None:
             self._last, self._repeats = A, 0
-            if self.still_below > 0 and corner_motion(A, width, height) < self.still_below:
-                self.still += 1
-                return identity_warp()
+            if self.still_below > 0 or self.still_window > 0:
+                motion = corner_motion(A, width, height)
+                # the window is updated on every trusted frame, whatever the per-frame deadband says
+                in_window = self.window_still(motion)
+                if motion < self.still_below or in_window:
+                    self.still += 1
+                    return identity_warp()
             return A
         self.fallbacks += 1
         if self.fallback == "previous" and self._last is not None and self._repeats < self.max_repeat:
@@ -415,6 +445,11 @@ class EccParams:
                                      "1 disables the check", ge=0.0, le=1.0)
     still_below: float = param(1.0, "a trusted warp moving no image corner by this many pixels is taken as "
                                      "the identity (below ECC's noise; 0: every warp as estimated)", ge=0.0)
+    still_window: int = param(0, "windowed stillness test: a trusted warp is also taken as the identity when the "
+                                 "median corner motion of the last this many trusted warps (this one included) "
+                                 "is below still_window_below; 0: off", ge=0)
+    still_window_below: float = param(2.0, "the windowed stillness test's bound on the median corner motion "
+                                           "(px)", ge=0.0)
     fallback: Literal["identity", "previous"] = param(
         "identity", "warp of a frame whose estimate is not trusted: the identity (still camera) or the last "
                     "trusted warp (for at most 5 frames in a row)")
@@ -444,7 +479,9 @@ class EccCamera(CameraStage[EccParams]):
                                                    max_rotation=params.max_rotation,
                                                    max_translation=params.max_translation,
                                                    max_iou_drop=params.max_iou_drop, fallback=params.fallback,
-                                                   still_below=params.still_below))
+                                                   still_below=params.still_below,
+                                                   still_window=params.still_window,
+                                                   still_window_below=params.still_window_below))
 
     def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
         return self.ecc.estimate(frame.image(), detections.boxes)
