@@ -73,12 +73,12 @@ def reid_memo(_reid_memo_store, monkeypatch):
             known = fingerprints[model] = (state, weights_digest(model))
         return known[1]
 
-    def remembered(method, backend: str, copy):
+    def remembered(method, copy):
         def forward(self, batch):
             # torch: the model's weights identify what it computes; onnxruntime: the graph its session
             # was made from at construction (shipped or exported)
             graph = self.graph_digest
-            key = (backend, getattr(self, "precision", "float32"),
+            key = (self.backend, getattr(self, "precision", "float32"),  # onnxruntime, openvino: one _forward_onnx
                    fingerprint(self.model) if graph is None else graph, str(self.device),
                    batch.shape, batch.dtype.str,
                    hashlib.sha1(batch.tobytes()).digest())
@@ -93,8 +93,8 @@ def reid_memo(_reid_memo_store, monkeypatch):
             return emb, vis
         return forward
 
-    monkeypatch.setattr(ReidExtractor, "_forward", remembered(original, "torch", lambda t: t.clone()))
-    monkeypatch.setattr(ReidExtractor, "_forward_onnx", remembered(original_onnx, "onnxruntime", np.copy))
+    monkeypatch.setattr(ReidExtractor, "_forward", remembered(original, lambda t: t.clone()))
+    monkeypatch.setattr(ReidExtractor, "_forward_onnx", remembered(original_onnx, np.copy))
     counts["original"], counts["original_onnx"] = original, original_onnx
     return counts
 

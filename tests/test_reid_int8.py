@@ -94,8 +94,11 @@ def test_int8_features_follow_float32_and_do_not_depend_on_the_batch_split():
 
 @pytest.mark.parametrize("settings, key, words", [
     (["reid.params.precision=int8", "reid.params.backend=torch"], "reid.params.backend", "onnxruntime"),
-    (["reid.params.precision=int8", "reid.params.weights=x.pth"], "reid.params.weights", "leave weights null"),
-    (["reid.params.precision=int8", "reid.params.input_size=[128, 64]"], "reid.params.input_size", "256x128"),
+    (["reid.params.precision=int8", "reid.params.backend=onnxruntime", "reid.params.weights=x.pth"],
+     "reid.params.weights", "leave weights null"),
+    (["reid.params.precision=int8", "reid.params.backend=onnxruntime", "reid.params.input_size=[128, 64]"],
+     "reid.params.input_size", "256x128"),
+    (["reid.params.precision=int8"], "reid.params.backend", "onnxruntime"),  # the default backend is openvino
     (["reid.params.precision=int16"], "reid.params.precision", "int8"),
 ])
 def test_int8_settings_it_cannot_serve_are_found_by_validation(settings, key, words):
@@ -118,7 +121,7 @@ def test_mift_with_int8_tracks_a_short_sequence(cli, tmp_path):
     outs = {}
     for precision in ("float32", "int8"):
         code, _, err = cli("run", "mift", "--data", data, "--out", tmp_path / precision, "--quiet",
-                           "--set", f"reid.params.precision={precision}")
+                           "--set", f"reid.params.precision={precision}", "--set", "reid.params.backend=onnxruntime")
         assert code == 0, err
         outs[precision] = np.loadtxt(tmp_path / precision / "TUD-Campus.txt", delimiter=",", ndmin=2)
     assert len(outs["int8"]) > 15

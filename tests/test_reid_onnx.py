@@ -58,13 +58,21 @@ def test_mifnet_features_and_visibility_match_torch(small_ckpt):
     assert np.all(f_ort[~valid] == 0) and np.all(v_ort[~valid] == 0)
 
 
-def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt):
+def _backend(name: str) -> str:
+    if name == "openvino":
+        pytest.importorskip("openvino")
+    return name
+
+
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt, backend):
     frame, boxes = frame_and_boxes()
     boxes = np.vstack([boxes] * 5)  # 30 boxes: more than one batch of 26
-    a = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend="onnxruntime", ort_threads=1)
-    b = ReidExtractor("mifnet", small_ckpt, batch_size=1, backend="onnxruntime", ort_threads=2)
-    c = ReidExtractor("mifnet", small_ckpt, batch_size=26, pad_last=True, backend="onnxruntime", ort_threads=1)
-    d = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend="onnxruntime", ort_threads=3)  # shares 9+8+9, then 1+2+1
+    backend = _backend(backend)
+    a = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend=backend, ort_threads=1)
+    b = ReidExtractor("mifnet", small_ckpt, batch_size=1, backend=backend, ort_threads=2)
+    c = ReidExtractor("mifnet", small_ckpt, batch_size=26, pad_last=True, backend=backend, ort_threads=1)
+    d = ReidExtractor("mifnet", small_ckpt, batch_size=26, backend=backend, ort_threads=3)  # shares 9+8+9, then 1+2+1
     fa, va = a.embed(frame, boxes)
     assert a._pool is None
     for other in (b, c, d):
@@ -76,7 +84,8 @@ def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt):
     assert np.array_equal(one[0], fa[3])
 
 
-def test_osnet_stage_with_onnxruntime_matches_torch_stage():
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+def test_osnet_stage_on_a_graph_backend_matches_torch_stage(backend):
     from mifkit.io.mot import ImageLoader, read_detections, read_seqinfo
     from mifkit.stages import Detections, Frame
 
@@ -86,14 +95,15 @@ def test_osnet_stage_with_onnxruntime_matches_torch_stage():
     sel = table.frames == 1
     dets = Detections(table.boxes[sel], table.scores[sel])
     frame = Frame(1, info, ImageLoader(info, prefetch=False))
-    torch_stage = OSNetReID(ReIDParams(num_threads=1), info)
-    ort_stage = OSNetReID(ReIDParams(num_threads=1, backend="onnxruntime", ort_threads=1), info)
-    assert ort_stage.extractor is not torch_stage.extractor and ort_stage.extractor.backend == "onnxruntime"
+    backend = _backend(backend)
+    torch_stage = OSNetReID(ReIDParams(num_threads=1, backend="torch"), info)
+    ort_stage = OSNetReID(ReIDParams(num_threads=1, backend=backend, ort_threads=1), info)
+    assert ort_stage.extractor is not torch_stage.extractor and ort_stage.extractor.backend == backend
     a, b = torch_stage.embed(frame, dets).features, ort_stage.embed(frame, dets).features
     assert a.shape == b.shape == (len(dets), 512)
     assert _cosine(a, b).min() > 1 - 1e-5
     # the same settings share one session per process
-    assert OSNetReID(ReIDParams(num_threads=1, backend="onnxruntime", ort_threads=1), info).extractor \
+    assert OSNetReID(ReIDParams(num_threads=1, backend=backend, ort_threads=1), info).extractor \
         is ort_stage.extractor
 
 
@@ -104,7 +114,7 @@ def test_onnxruntime_backend_is_checked_when_the_pipeline_is_resolved(monkeypatc
                          ["reid.params.backend=onnxruntime", "reid.params.device=cuda"])
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a))
-    with pytest.raises(MifkitError, match="needs onnxruntime, not installed: pip install onnx onnxruntime"):
+    with pytest.raises(MifkitError, match="needs onnxruntime, not installed: pip install onnxruntime"):
         resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, ["reid.params.backend=onnxruntime"])
 
 
@@ -115,15 +125,16 @@ def test_unknown_backend_and_cuda_are_refused(small_ckpt):
         ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", device="cuda")
 
 
-def test_a_forked_child_starts_its_own_share_pool(small_ckpt):
-    """`--jobs` workers are forked: the parent's pool threads do not exist there, so a child that used the
-    inherited pool would wait forever."""
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
+def test_a_forked_child_starts_its_own_share_pool(small_ckpt, backend):
+    """`--jobs` workers are forked: the parent's pool threads (and OpenVINO's) do not exist there, so a
+    child that used the inherited pool would wait forever."""
     import os
 
     if not hasattr(os, "fork"):
         pytest.skip("no fork on this platform")
     frame, boxes = frame_and_boxes()
-    ex = ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", ort_threads=2)
+    ex = ReidExtractor("mifnet", small_ckpt, backend=_backend(backend), ort_threads=2)
     parent, _ = ex.embed(frame, boxes)
     assert ex._pool is not None
     read, write = os.pipe()
@@ -169,3 +180,23 @@ def test_the_onnx_export_is_made_once_per_model_weights_and_size(monkeypatch, sm
     assert len(calls) == made + 2
     x = extract.to_model_array(np.full((1, *b.input_size, 3), 100, dtype=np.uint8))
     assert not np.array_equal(c.run(None, {"crops": x})[0], a.session.run(None, {"crops": x})[0])
+
+
+def test_the_openvino_backend_computes_what_onnxruntime_does_and_is_checked(monkeypatch):
+    pytest.importorskip("openvino")
+    frame, boxes = frame_and_boxes()
+    by_ort = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
+    by_ov = ReidExtractor("osnet", backend="openvino", ort_threads=2)
+    assert by_ov.graph_digest == by_ort.graph_digest  # the same shipped graph
+    a, _ = by_ort.embed(frame, boxes)
+    b, _ = by_ov.embed(frame, boxes)
+    assert _cosine(a, b).min() > 1 - 1e-5 and np.abs(a - b).max() < 1e-4
+    registry = build_registry()
+    with pytest.raises(MifkitError, match="CPU only"):
+        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry,
+                         ["reid.params.backend=openvino", "reid.params.device=cuda"])
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "openvino" else real(name, *a))
+    with pytest.raises(MifkitError, match=r"needs openvino, not installed: pip install openvino \(or: pip "
+                                          r"install 'mifkit\[openvino\]'\)"):
+        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, ["reid.params.backend=openvino"])

@@ -13,10 +13,10 @@
   the full batch size, the paper's literal fixed-batch behaviour (same features, constant per-batch latency).
 * ``features`` is (N, 512) float32; ``visibility`` is (N,) float32 in [0, 1] for the paper model and ``None`` for
   OSNet.  ``num_threads`` calls ``torch.set_num_threads`` (a process-wide torch setting).
-* ``backend="onnxruntime"`` runs the same model through onnxruntime instead of torch: the packaged OSNet at its own
-  input size runs its shipped ONNX graph (``mifkit.reid.packaged``: no torch import, no export at start-up); any
-  other model is exported to ONNX in memory (nothing is written to disk). One CPU session runs it, a batch's
-  crops split into ``ort_threads`` shares run on as many threads at once (default: one per core).
+* ``backend="onnxruntime"`` (or ``"openvino"``) runs the same model through onnxruntime (or OpenVINO) instead of
+  torch: the packaged OSNet at its own input size runs its shipped ONNX graph (``mifkit.reid.packaged``: no torch
+  import, no export at start-up); any other model is exported to ONNX in memory (nothing is written to disk). A
+  batch's crops are split into ``ort_threads`` shares run at once (default: one per core).
   On this project's 2-core CPU OSNet x0.25 costs about 8 ms per crop there against 10-25 ms in eager torch.  Its
   features agree with torch's to about 1e-6 (cosine >= 1 - 1e-5) but are not bit-identical, so the backend is part
   of what a result depends on.  onnxruntime's features do not depend on the batch a crop is in nor on the thread
@@ -29,6 +29,7 @@ import hashlib
 import inspect
 import io
 import os
+import threading
 import warnings
 import weakref
 from concurrent.futures import ThreadPoolExecutor
@@ -45,7 +46,9 @@ from mifkit.reid.quantize import int8_unsupported
 if TYPE_CHECKING:  # torch is imported where a torch model is used: a shipped ONNX graph needs none
     import torch
 
-BACKENDS = ("torch", "onnxruntime")
+BACKENDS = ("torch", "onnxruntime", "openvino")
+GRAPH_BACKENDS = ("onnxruntime", "openvino")  # the backends that run an ONNX graph
+OPENVINO_INSTALL = "pip install openvino (or: pip install 'mifkit[openvino]')"
 ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
 # (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
 _SCALE = (1.0 / (255.0 * IMAGENET_STD.astype(np.float64))).astype(np.float32)
@@ -151,6 +154,58 @@ def ort_session(model_bytes: bytes) -> Any:
     return ort.InferenceSession(model_bytes, sess_options=options, providers=["CPUExecutionProvider"])
 
 
+_OPENVINO_COMPILE = threading.Lock()
+_INHERITED: list = []  # compiled models a forked child inherited (never freed there)
+
+
+class OpenVinoGraph:
+    """An ONNX graph compiled by OpenVINO for the CPU, with `streams` requests that run at once (one
+    thread each): share i of a batch runs on request i, as the onnxruntime backend runs shares on one
+    session. float32 throughout (no bf16 on CPUs that have it), so a crop's features do not depend
+    on the CPU's precision hints, nor on its batch or share (checked bit for bit in the tests).
+
+    OpenVINO's own threads do not survive a fork: a forked child (`--jobs` workers) compiles the
+    graph again on first use, and keeps the parent's compiled model unfreed (freeing it aborts)."""
+
+    def __init__(self, graph: bytes, streams: int) -> None:
+        try:
+            import openvino  # noqa: F401
+        except ImportError:
+            raise MifkitError(f"reid backend 'openvino' needs openvino: {OPENVINO_INSTALL}",
+                              key="reid.params.backend") from None
+        self.graph = graph
+        self.streams = max(1, int(streams))
+        self._pid = -1
+        self._compiled: Any = None
+        self._requests: list[Any] = []
+        self._outputs = 0
+        self._compile()
+
+    def _compile(self) -> None:
+        import openvino as ov
+
+        if self._requests:  # a parent's: freeing them in a forked child aborts it, so they are kept
+            _INHERITED.append((self._compiled, self._requests))
+        core = ov.Core()
+        compiled = core.compile_model(core.read_model(self.graph, b""), "CPU", {
+            "NUM_STREAMS": self.streams, "INFERENCE_NUM_THREADS": self.streams,
+            "INFERENCE_PRECISION_HINT": "f32", "ENABLE_CPU_PINNING": False})
+        self._outputs = len(compiled.outputs)
+        self._compiled = compiled
+        self._requests = [compiled.create_infer_request() for _ in range(self.streams)]
+        self._pid = os.getpid()
+
+    def run(self, crops: np.ndarray, share: int = 0) -> list[np.ndarray]:
+        if self._pid != os.getpid():
+            with _OPENVINO_COMPILE:  # the shares of a child's first batch arrive at once
+                if self._pid != os.getpid():
+                    self._compile()
+        request = self._requests[share]
+        request.infer({0: crops})
+        # the request reuses its output buffers on its next call
+        return [np.array(request.get_output_tensor(k).data, copy=True) for k in range(self._outputs)]
+
+
 def _clip_boxes(boxes: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Integer crop windows (x1, y1, x2, y2) clipped to the image, and a validity mask."""
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
@@ -175,8 +230,8 @@ class ReidExtractor:
             raise MifkitError("batch size must be >= 1", key="batch_size")
         if backend not in BACKENDS:
             raise MifkitError(f"unknown reid backend {backend!r} (torch or onnxruntime)", key="backend")
-        if backend == "onnxruntime" and device != "cpu":
-            raise MifkitError("the onnxruntime backend runs on the CPU only (device: cpu)", key="device")
+        if backend in GRAPH_BACKENDS and device != "cpu":
+            raise MifkitError(f"the {backend} backend runs on the CPU only (device: cpu)", key="device")
         int8_problem = int8_unsupported(model, weights, backend, input_size, precision)
         if int8_problem is not None:
             raise MifkitError(int8_problem[1], key=int8_problem[0])
@@ -216,17 +271,21 @@ class ReidExtractor:
         # sha1 of the ONNX graph the session runs (None: torch runs the model)
         self.graph_digest: bytes | None = None
         self.session: Any = None
-        if backend == "onnxruntime":
+        self.ort_threads = int(ort_threads) if ort_threads else (os.cpu_count() or 1)
+        self._pool: ThreadPoolExecutor | None = None
+        self._openvino: OpenVinoGraph | None = None
+        if backend in GRAPH_BACKENDS:
             if uses_packaged_graph(model, weights, backend, input_size):
                 graph = packaged_graph_bytes(precision)  # shipped: no torch, no export
             else:
                 graph = onnx_graph(self.model, self.input_size, self.has_visibility)
             self.graph_digest = hashlib.sha1(graph).digest()
-            self.session = ort_session(graph)
+            if backend == "openvino":
+                self._openvino = self.session = OpenVinoGraph(graph, self.ort_threads)
+            else:
+                self.session = ort_session(graph)
         else:
             self.model.to(self.device).eval()
-        self.ort_threads = int(ort_threads) if ort_threads else (os.cpu_count() or 1)
-        self._pool: ThreadPoolExecutor | None = None
 
     @property
     def model(self) -> torch.nn.Module:
@@ -279,7 +338,9 @@ class ReidExtractor:
                 emb, vis = out, None
             return F.normalize(emb.float(), dim=1), vis
 
-    def _run_onnx(self, batch: np.ndarray) -> list[np.ndarray]:
+    def _run_onnx(self, batch: np.ndarray, share: int = 0) -> list[np.ndarray]:
+        if self._openvino is not None:
+            return self._openvino.run(to_model_array(batch), share)
         return self.session.run(None, {"crops": to_model_array(batch)})
 
     def _forward_onnx(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -291,7 +352,8 @@ class ReidExtractor:
                 self._pool = ThreadPoolExecutor(self.ort_threads - 1, thread_name_prefix="mifkit-reid")
                 _POOLED.add(self)
             cuts = np.linspace(0, len(batch), shares + 1).round().astype(int)
-            pending = [self._pool.submit(self._run_onnx, batch[a:b]) for a, b in zip(cuts[1:-1], cuts[2:])]
+            pending = [self._pool.submit(self._run_onnx, batch[a:b], share)
+                       for share, (a, b) in enumerate(zip(cuts[1:-1], cuts[2:]), start=1)]
             parts = [self._run_onnx(batch[cuts[0]:cuts[1]])] + [job.result() for job in pending]
             out = [np.concatenate([part[k] for part in parts]) for k in range(len(parts[0]))]
         else:

@@ -1,7 +1,7 @@
 """What the package ships for ReID, readable without torch: the OSNet x0.25 (MSMT17) weights, the
 ONNX graphs made from them, and the input normalisation every model here was trained with.
 
-The onnxruntime backend runs a shipped graph when the stage asks for the packaged OSNet at its own
+The onnxruntime and OpenVINO backends run a shipped graph when the stage asks for the packaged OSNet at its own
 input size: no torch import and no export at start-up (about 4.5 s of the 5 s a run spent before
 its first frame). Each graph has a JSON sidecar with its sha256 and the sha256 of the weights it was
 made from; a graph that does not match the weights shipped beside it is refused.
@@ -70,8 +70,8 @@ def packaged_graph_bytes(precision: str) -> bytes:
 
 def uses_packaged_graph(model: str, weights, backend: str, input_size) -> bool:
     """Whether an extractor with these settings runs a shipped graph (the packaged OSNet at its own
-    input size, on onnxruntime) instead of exporting a torch model."""
-    return (model == "osnet" and weights is None and backend == "onnxruntime"
+    input size, on onnxruntime or OpenVINO) instead of exporting a torch model."""
+    return (model == "osnet" and weights is None and backend in ("onnxruntime", "openvino")
             and (input_size is None or tuple(int(v) for v in input_size) == INPUT_SIZE))
 
 

@@ -45,10 +45,11 @@ class ReIDParams:
     num_threads: int | None = param(None, "backend torch: torch CPU threads (process-wide "
                                           "torch.set_num_threads); null = leave torch's setting alone", ge=1)
     device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
-    backend: Literal["torch", "onnxruntime"] = param(
-        "onnxruntime", "what runs the model: onnxruntime (CPU; the loaded model exported to ONNX in memory at "
-                       "start, 1.5-2x cheaper per crop than torch here; features equal torch's to ~1e-6) or torch "
-                       "(also on cuda)")
+    backend: Literal["torch", "onnxruntime", "openvino"] = param(
+        "openvino", "what runs the model: onnxruntime (CPU; the packaged OSNet's shipped ONNX graph, any other "
+                       "model exported to ONNX in memory at start; 1.5-2x cheaper per crop than torch here), "
+                       "openvino (CPU, the same graph; about 1.6x cheaper than onnxruntime here) or torch (also "
+                       "on cuda). Features agree to ~1e-5 across backends but not bit for bit")
     ort_threads: int | None = param(None, "backend onnxruntime: a batch's crops are split into this many shares run "
                                           "on as many threads at once (same features); null = one per core", ge=1)
     input_size: tuple[int, int] | None = param(
@@ -99,26 +100,27 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
         if params.input_size is not None and min(params.input_size) < 16:
             raise MifkitError(f"input_size must be at least 16 x 16 pixels, got {list(params.input_size)}",
                               key="input_size")
-        if params.backend == "onnxruntime" and params.device != "cpu":
-            raise MifkitError("backend onnxruntime runs on the CPU only: set device: cpu or backend: torch",
+        if params.backend != "torch" and params.device != "cpu":
+            raise MifkitError(f"backend {params.backend} runs on the CPU only: set device: cpu or backend: torch",
                               key="backend")
         from mifkit.reid.quantize import int8_unsupported
 
         problem = int8_unsupported(cls.model, params.weights, params.backend, params.input_size, params.precision)
         if problem is not None:
             raise MifkitError(problem[1], key=problem[0])
-        if params.backend == "onnxruntime":
+        if params.backend != "torch":
             import importlib.util
 
             from mifkit.reid.packaged import uses_packaged_graph
 
             # onnx too where torch's exporter builds the graph (any model but the shipped one)
             shipped = uses_packaged_graph(cls.model, params.weights, params.backend, params.input_size)
-            needed = ("onnxruntime",) if shipped else ("onnxruntime", "onnx")
+            needed = (params.backend,) if shipped else (params.backend, "onnx")
             missing = [name for name in needed if importlib.util.find_spec(name) is None]
             if missing:
-                raise MifkitError(f"backend onnxruntime needs {' and '.join(missing)}, not installed: "
-                                  "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')", key="backend")
+                extra = "openvino" if params.backend == "openvino" else "onnx"
+                raise MifkitError(f"backend {params.backend} needs {' and '.join(missing)}, not installed: "
+                                  f"pip install {' '.join(missing)} (or: pip install 'mifkit[{extra}]')", key="backend")
 
     def __init__(self, params: ReIDParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
