@@ -107,15 +107,18 @@ def test_osnet_stage_on_a_graph_backend_matches_torch_stage(backend):
         is ort_stage.extractor
 
 
-def test_onnxruntime_backend_is_checked_when_the_pipeline_is_resolved(monkeypatch):
+@pytest.mark.parametrize("backend, install", [("onnxruntime", "pip install onnxruntime (or: pip install 'mifkit[onnx]')"),
+                                              ("openvino", "pip install openvino (or: pip install 'mifkit[openvino]')")])
+def test_a_graph_backend_is_checked_when_the_pipeline_is_resolved(monkeypatch, backend, install):
     registry = build_registry()
     with pytest.raises(MifkitError, match="CPU only"):
         resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry,
-                         ["reid.params.backend=onnxruntime", "reid.params.device=cuda"])
+                         [f"reid.params.backend={backend}", "reid.params.device=cuda"])
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnxruntime" else real(name, *a))
-    with pytest.raises(MifkitError, match="needs onnxruntime, not installed: pip install onnxruntime"):
-        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, ["reid.params.backend=onnxruntime"])
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == backend else real(name, *a))
+    with pytest.raises(MifkitError) as err:
+        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, [f"reid.params.backend={backend}"])
+    assert str(err.value).endswith(f"backend {backend} needs {backend}, not installed: {install}")
 
 
 def test_unknown_backend_and_cuda_are_refused(small_ckpt):
@@ -182,7 +185,7 @@ def test_the_onnx_export_is_made_once_per_model_weights_and_size(monkeypatch, sm
     assert not np.array_equal(c.run(None, {"crops": x})[0], a.session.run(None, {"crops": x})[0])
 
 
-def test_the_openvino_backend_computes_what_onnxruntime_does_and_is_checked(monkeypatch):
+def test_the_openvino_backend_computes_what_onnxruntime_does():
     pytest.importorskip("openvino")
     frame, boxes = frame_and_boxes()
     by_ort = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
@@ -191,12 +194,3 @@ def test_the_openvino_backend_computes_what_onnxruntime_does_and_is_checked(monk
     a, _ = by_ort.embed(frame, boxes)
     b, _ = by_ov.embed(frame, boxes)
     assert _cosine(a, b).min() > 1 - 1e-5 and np.abs(a - b).max() < 1e-4
-    registry = build_registry()
-    with pytest.raises(MifkitError, match="CPU only"):
-        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry,
-                         ["reid.params.backend=openvino", "reid.params.device=cuda"])
-    real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "openvino" else real(name, *a))
-    with pytest.raises(MifkitError, match=r"needs openvino, not installed: pip install openvino \(or: pip "
-                                          r"install 'mifkit\[openvino\]'\)"):
-        resolve_pipeline(ROOT / "pipelines" / "mift.yaml", registry, ["reid.params.backend=openvino"])

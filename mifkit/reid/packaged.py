@@ -6,8 +6,7 @@ input size: no torch import and no export at start-up (about 4.5 s of the 5 s a 
 its first frame). Each graph has a JSON sidecar with its sha256 and the sha256 of the weights it was
 made from; a graph that does not match the weights shipped beside it is refused.
 
-    python scripts/export_reid_onnx.py --out DIR        # the float32 graph (torch's exporter)
-    python scripts/quantize_reid.py --market ../shared/data/market1501 --out DIR   # the int8 one
+    python scripts/build_reid_graphs.py --out DIR [--market ../shared/data/market1501]   # [and int8]
 """
 
 from __future__ import annotations
@@ -32,8 +31,8 @@ IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 #: precision -> (graph, sidecar) in mifkit/weights, both made from PACKAGED_WEIGHTS
 GRAPHS = {"float32": ("osnet_x0_25_msmt17_float32.onnx", "osnet_x0_25_msmt17_float32.json"),
           "int8": ("osnet_x0_25_msmt17_int8.onnx", "osnet_x0_25_msmt17_int8.json")}
-BUILD_COMMANDS = {"float32": "python scripts/export_reid_onnx.py --out DIR",
-                  "int8": "python scripts/quantize_reid.py --market ../shared/data/market1501 --out DIR"}
+BUILD_COMMANDS = {"float32": "python scripts/build_reid_graphs.py --out DIR",
+                  "int8": "python scripts/build_reid_graphs.py --market ../shared/data/market1501 --out DIR"}
 
 
 def _packaged(name: str):

@@ -8,7 +8,7 @@ Market-1501's `val/` crops, not on any tracking sequence (docs/results.md, "ReID
 JSON records what the file was built from; `mifkit.reid.packaged.packaged_graph_bytes` refuses a file
 built from other weights.
 
-    python scripts/quantize_reid.py --market ../shared/data/market1501 --out DIR
+    python scripts/build_reid_graphs.py --market ../shared/data/market1501 --out DIR
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from mifkit.errors import MifkitError
-from mifkit.reid.packaged import GRAPHS, INPUT_SIZE, PACKAGED_WEIGHTS
+from mifkit.reid.packaged import BUILD_COMMANDS, GRAPHS, INPUT_SIZE, PACKAGED_WEIGHTS
 
 INT8_MODEL, INT8_INFO = GRAPHS["int8"]
 CALIBRATION_CROPS = 256
@@ -117,7 +117,7 @@ def build_int8(market: Path, out_dir: Path) -> tuple[Path, Path]:
                             hashlib.sha256("\n".join(p.name for p in files).encode()).hexdigest()},
         "quantisation": "static QDQ; weights int8 per channel, activations uint8",
         "onnxruntime": onnxruntime.__version__,
-        "command": "python scripts/quantize_reid.py --market ../shared/data/market1501 --out DIR",
+        "command": BUILD_COMMANDS["int8"],
     }
     model_path = atomic_write_bytes(out_dir / INT8_MODEL, data)
     info_path = atomic_write_text(out_dir / INT8_INFO, json.dumps(info, indent=2, sort_keys=True) + "\n")
