@@ -167,7 +167,7 @@ class OpenVinoGraph:
     OpenVINO's own threads do not survive a fork: a forked child (`--jobs` workers) compiles the
     graph again on first use, and keeps the parent's compiled model unfreed (freeing it aborts)."""
 
-    def __init__(self, graph: bytes, streams: int) -> None:
+    def __init__(self, graph: bytes, streams: int, crop_shape: tuple[int, ...]) -> None:
         try:
             import openvino  # noqa: F401
         except ImportError:
@@ -175,6 +175,7 @@ class OpenVinoGraph:
                               key="reid.params.backend") from None
         self.graph = graph
         self.streams = max(1, int(streams))
+        self.crop_shape = tuple(int(v) for v in crop_shape)  # (3, h, w)
         self._pid = -1
         self._compiled: Any = None
         self._requests: list[Any] = []
@@ -193,6 +194,9 @@ class OpenVinoGraph:
         self._outputs = len(compiled.outputs)
         self._compiled = compiled
         self._requests = [compiled.create_infer_request() for _ in range(self.streams)]
+        # One call on this thread before any two run at once: the Python binding initialises its numpy
+        # interface on the first call, and two first calls on two threads deadlocked there.
+        self._requests[0].infer({0: np.zeros((1, *self.crop_shape), dtype=np.float32)})
         self._pid = os.getpid()
 
     def run(self, crops: np.ndarray, share: int = 0) -> list[np.ndarray]:
@@ -281,7 +285,7 @@ class ReidExtractor:
                 graph = onnx_graph(self.model, self.input_size, self.has_visibility)
             self.graph_digest = hashlib.sha1(graph).digest()
             if backend == "openvino":
-                self._openvino = self.session = OpenVinoGraph(graph, self.ort_threads)
+                self._openvino = self.session = OpenVinoGraph(graph, self.ort_threads, (3, *self.input_size))
             else:
                 self.session = ort_session(graph)
         else:
