@@ -159,3 +159,30 @@ def reid_frame_and_boxes():
     folder = Path(__file__).parent / "data" / "reid"
     return cv2.imread(str(folder / "frame_000001_half.jpg")), \
         np.loadtxt(folder / "frame_boxes.txt", delimiter=",").reshape(-1, 4)
+
+
+def embed_in_forked_child(extractor, frame, boxes, expected, refuse=None) -> tuple[int, bytes]:
+    """(exit status, answer) of a forked child that embeds `boxes` with `extractor`: b"ok" if it gets
+    `expected` bit for bit. `refuse(extractor)` may name, before embedding, a state in which the child
+    would hang (it is then the answer)."""
+    import os
+
+    import numpy as np
+
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        try:
+            problem = refuse(extractor) if refuse is not None else None
+            if problem is not None:
+                os.write(write, problem)
+            else:
+                child, _ = extractor.embed(frame, boxes)
+                os.write(write, b"ok" if np.array_equal(child, expected) else b"features differ")
+        finally:
+            os._exit(0)
+    os.close(write)
+    _, status = os.waitpid(pid, 0)
+    answer = os.read(read, 16)
+    os.close(read)
+    return status, answer

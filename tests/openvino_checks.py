@@ -7,7 +7,6 @@ the same bits."""
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 from pathlib import Path
@@ -17,7 +16,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(ROOT / "plugins"), str(ROOT)]
 
-from helpers import reid_frame_and_boxes, small_mifnet_checkpoint  # noqa: E402
+from helpers import embed_in_forked_child, reid_frame_and_boxes, small_mifnet_checkpoint  # noqa: E402
 
 from mifkit.reid.extract import ReidExtractor  # noqa: E402
 
@@ -50,17 +49,8 @@ def main() -> None:
     parent, _ = by_ov.embed(frame, boxes)
     assert cosine(f_ort, parent).min() > 1 - 1e-5 and np.abs(f_ort - parent).max() < 1e-4, "far from onnxruntime"
 
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: the parent's threads are gone, so the graph is compiled again
-        try:
-            child, _ = by_ov.embed(frame, boxes)
-            os.write(write, b"ok" if np.array_equal(child, parent) else b"features differ")
-        finally:
-            os._exit(0)
-    os.close(write)
-    _, status = os.waitpid(pid, 0)
-    answer = os.read(read, 16)
+    # the child: the parent's threads are gone, so the graph is compiled again
+    status, answer = embed_in_forked_child(by_ov, frame, boxes, parent)
     assert status == 0 and answer == b"ok", f"forked child: status {status}, {answer!r}"
     print("openvino checks passed")
 

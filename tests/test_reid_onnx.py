@@ -11,7 +11,7 @@ import pytest
 
 from mifkit.config import resolve_pipeline
 from mifkit.errors import MifkitError
-from tests.helpers import reid_frame_and_boxes, small_mifnet_checkpoint
+from tests.helpers import embed_in_forked_child, reid_frame_and_boxes, small_mifnet_checkpoint
 from mifkit.plugins import build_registry
 from mifkit.reid.data import to_model_input
 from mifkit.reid.extract import ReidExtractor, to_model_array
@@ -140,22 +140,9 @@ def test_a_forked_child_starts_its_own_share_pool(small_ckpt, backend):
     ex = ReidExtractor("mifnet", small_ckpt, backend=_backend(backend), ort_threads=2)
     parent, _ = ex.embed(frame, boxes)
     assert ex._pool is not None
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: report whether the pool was dropped and the features are the same bits
-        try:
-            dropped = ex._pool is None
-            if not dropped:  # embedding would hang on the inherited pool: fail instead
-                os.write(write, b"pool kept")
-            else:
-                child, _ = ex.embed(frame, boxes)
-                os.write(write, b"ok" if np.array_equal(child, parent) else b"features differ")
-        finally:
-            os._exit(0)
-    os.close(write)
-    _, status = os.waitpid(pid, 0)
-    answer = os.read(read, 16)
-    os.close(read)
+    # embedding would hang on an inherited pool: the child fails instead
+    status, answer = embed_in_forked_child(ex, frame, boxes, parent,
+                                           refuse=lambda e: None if e._pool is None else b"pool kept")
     assert status == 0 and answer == b"ok"
 
 

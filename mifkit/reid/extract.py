@@ -40,14 +40,19 @@ import cv2
 import numpy as np
 
 from mifkit.errors import MifkitError
-from mifkit.reid.packaged import IMAGENET_MEAN, IMAGENET_STD, packaged_graph_bytes, uses_packaged_graph
+from mifkit.reid.packaged import (
+    GRAPH_BACKENDS,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    packaged_graph_bytes,
+    uses_packaged_graph,
+)
 from mifkit.reid.quantize import int8_unsupported
 
 if TYPE_CHECKING:  # torch is imported where a torch model is used: a shipped ONNX graph needs none
     import torch
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
-GRAPH_BACKENDS = ("onnxruntime", "openvino")  # the backends that run an ONNX graph
 OPENVINO_INSTALL = "pip install openvino (or: pip install 'mifkit[openvino]')"
 ORT_INSTALL = "pip install onnx onnxruntime (or: pip install 'mifkit[onnx]')"
 # (x / 255 - mean) / std = x * scale + shift per RGB channel: the same two float32 operations as to_model_input
@@ -233,7 +238,7 @@ class ReidExtractor:
         if batch_size < 1:
             raise MifkitError("batch size must be >= 1", key="batch_size")
         if backend not in BACKENDS:
-            raise MifkitError(f"unknown reid backend {backend!r} (torch or onnxruntime)", key="backend")
+            raise MifkitError(f"unknown reid backend {backend!r} ({', '.join(BACKENDS)})", key="backend")
         if backend in GRAPH_BACKENDS and device != "cpu":
             raise MifkitError(f"the {backend} backend runs on the CPU only (device: cpu)", key="device")
         int8_problem = int8_unsupported(model, weights, backend, input_size, precision)
@@ -277,7 +282,6 @@ class ReidExtractor:
         self.session: Any = None
         self.ort_threads = int(ort_threads) if ort_threads else (os.cpu_count() or 1)
         self._pool: ThreadPoolExecutor | None = None
-        self._openvino: OpenVinoGraph | None = None
         if backend in GRAPH_BACKENDS:
             if uses_packaged_graph(model, weights, backend, input_size):
                 graph = packaged_graph_bytes(precision)  # shipped: no torch, no export
@@ -285,7 +289,7 @@ class ReidExtractor:
                 graph = onnx_graph(self.model, self.input_size, self.has_visibility)
             self.graph_digest = hashlib.sha1(graph).digest()
             if backend == "openvino":
-                self._openvino = self.session = OpenVinoGraph(graph, self.ort_threads, (3, *self.input_size))
+                self.session = OpenVinoGraph(graph, self.ort_threads, (3, *self.input_size))
             else:
                 self.session = ort_session(graph)
         else:
@@ -343,8 +347,8 @@ class ReidExtractor:
             return F.normalize(emb.float(), dim=1), vis
 
     def _run_onnx(self, batch: np.ndarray, share: int = 0) -> list[np.ndarray]:
-        if self._openvino is not None:
-            return self._openvino.run(to_model_array(batch), share)
+        if self.backend == "openvino":  # one request per share
+            return self.session.run(to_model_array(batch), share)
         return self.session.run(None, {"crops": to_model_array(batch)})
 
     def _forward_onnx(self, batch: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:

@@ -2,8 +2,8 @@
 ONNX graphs made from them, and the input normalisation every model here was trained with.
 
 The onnxruntime and OpenVINO backends run a shipped graph when the stage asks for the packaged OSNet at its own
-input size: no torch import and no export at start-up (about 4.5 s of the 5 s a run spent before
-its first frame). Each graph has a JSON sidecar with its sha256 and the sha256 of the weights it was
+input size: no torch import and no export at start-up (the time before a run's first frame fell
+from about 3.5 s to under 1 s). Each graph has a JSON sidecar with its sha256 and the sha256 of the weights it was
 made from; a graph that does not match the weights shipped beside it is refused.
 
     python scripts/build_reid_graphs.py --out DIR [--market ../shared/data/market1501]   # [and int8]
@@ -28,6 +28,8 @@ INPUT_SIZE = (256, 128)
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
+#: the ReID backends that run an ONNX graph (shipped, or exported from a torch model)
+GRAPH_BACKENDS = ("onnxruntime", "openvino")
 #: precision -> (graph, sidecar) in mifkit/weights, both made from PACKAGED_WEIGHTS
 GRAPHS = {"float32": ("osnet_x0_25_msmt17_float32.onnx", "osnet_x0_25_msmt17_float32.json"),
           "int8": ("osnet_x0_25_msmt17_int8.onnx", "osnet_x0_25_msmt17_int8.json")}
@@ -70,7 +72,7 @@ def packaged_graph_bytes(precision: str) -> bytes:
 def uses_packaged_graph(model: str, weights, backend: str, input_size) -> bool:
     """Whether an extractor with these settings runs a shipped graph (the packaged OSNet at its own
     input size, on onnxruntime or OpenVINO) instead of exporting a torch model."""
-    return (model == "osnet" and weights is None and backend in ("onnxruntime", "openvino")
+    return (model == "osnet" and weights is None and backend in GRAPH_BACKENDS
             and (input_size is None or tuple(int(v) for v in input_size) == INPUT_SIZE))
 
 
