@@ -15,8 +15,8 @@ blocking:
   params: {margin: 1.0}
 reid:
   use: osnet
-  # the model runs on onnxruntime (the stage's default backend; ort_threads null = one per core, its
-  # idle threads do not spin); torch only loads and exports it, with one thread: on a 2-core machine
+  # the model runs on OpenVINO (the stage's default backend; ort_threads null = one share of a batch
+  # per core); torch only loads and exports it, with one thread: on a 2-core machine
   # shared with other work torch's default (all cores) oversubscribes and ran 20x slower in our
   # measurements (docs/appearance.md; docs/results.md, "ReID cheap by design")
   params: {num_threads: 1}

@@ -98,7 +98,7 @@ def test_int8_features_follow_float32_and_do_not_depend_on_the_batch_split():
      "reid.params.weights", "leave weights null"),
     (["reid.params.precision=int8", "reid.params.backend=onnxruntime", "reid.params.input_size=[128, 64]"],
      "reid.params.input_size", "256x128"),
-    (["reid.params.precision=int8", "reid.params.backend=openvino"], "reid.params.backend", "onnxruntime"),
+    (["reid.params.precision=int8"], "reid.params.backend", "onnxruntime"),  # the default backend is openvino
     (["reid.params.precision=int16"], "reid.params.precision", "int8"),
 ])
 def test_int8_settings_it_cannot_serve_are_found_by_validation(settings, key, words):

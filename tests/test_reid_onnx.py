@@ -64,7 +64,7 @@ def _backend(name: str) -> str:
     return name
 
 
-@pytest.mark.parametrize("backend", ["onnxruntime"])  # openvino: tests/openvino_checks.py
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt, backend):
     frame, boxes = frame_and_boxes()
     boxes = np.vstack([boxes] * 5)  # 30 boxes: more than one batch of 26
@@ -84,7 +84,7 @@ def test_features_do_not_depend_on_batch_size_padding_or_threads(small_ckpt, bac
     assert np.array_equal(one[0], fa[3])
 
 
-@pytest.mark.parametrize("backend", ["onnxruntime"])  # openvino: tests/openvino_checks.py
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_osnet_stage_on_a_graph_backend_matches_torch_stage(backend):
     from mifkit.io.mot import ImageLoader, read_detections, read_seqinfo
     from mifkit.stages import Detections, Frame
@@ -128,7 +128,7 @@ def test_unknown_backend_and_cuda_are_refused(small_ckpt):
         ReidExtractor("mifnet", small_ckpt, backend="onnxruntime", device="cuda")
 
 
-@pytest.mark.parametrize("backend", ["onnxruntime"])  # openvino: tests/openvino_checks.py
+@pytest.mark.parametrize("backend", ["onnxruntime", "openvino"])
 def test_a_forked_child_starts_its_own_share_pool(small_ckpt, backend):
     """`--jobs` workers are forked: the parent's pool threads (and OpenVINO's) do not exist there, so a
     child that used the inherited pool would wait forever."""
@@ -172,14 +172,50 @@ def test_the_onnx_export_is_made_once_per_model_weights_and_size(monkeypatch, sm
     assert not np.array_equal(c.run(None, {"crops": x})[0], a.session.run(None, {"crops": x})[0])
 
 
-def test_the_openvino_backend_in_a_process_of_its_own():
-    """The OpenVINO checks (tests/openvino_checks.py) run in a child process: two fresh-clone CI runs
-    lost a pytest worker that had used OpenVINO when it later forked (a DataLoader, a browser), so no
-    worker of the suite loads it."""
+def test_the_openvino_backend_computes_what_onnxruntime_does():
     pytest.importorskip("openvino")
-    import subprocess
+    frame, boxes = frame_and_boxes()
+    by_ort = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
+    by_ov = ReidExtractor("osnet", backend="openvino", ort_threads=2)
+    assert by_ov.graph_digest == by_ort.graph_digest  # the same shipped graph
+    a, _ = by_ort.embed(frame, boxes)
+    b, _ = by_ov.embed(frame, boxes)
+    assert _cosine(a, b).min() > 1 - 1e-5 and np.abs(a - b).max() < 1e-4
+
+
+def _signal_stack_is_mapped() -> bool:
+    """Whether this thread's alternate signal stack (if it has one) lies in mapped memory."""
+    import ctypes
+
+    class StackT(ctypes.Structure):
+        _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
+
+    current = StackT()
+    assert ctypes.CDLL(None).sigaltstack(None, ctypes.byref(current)) == 0
+    if current.ss_flags & 2:  # SS_DISABLE: none
+        return True
+    lo, hi = current.ss_sp, current.ss_sp + current.ss_size
+    with open("/proc/self/maps") as maps:
+        spans = [tuple(int(v, 16) for v in line.split()[0].split("-")) for line in maps]
+    return any(a <= lo and hi <= b for a, b in spans)
+
+
+def test_freed_openvino_extractors_leave_the_signal_stack_mapped(small_ckpt):
+    """Each OpenVINO Core's CPU plugin swaps the calling thread's alternate signal stack for its own
+    and unmaps it when freed: two freed in the order they were made left this thread's stack on
+    unmapped memory, and the next signal with a Python handler (a DataLoader's SIGCHLD) killed the
+    process without a traceback, the pytest workers lost in CI. The extractors share one Core."""
+    pytest.importorskip("openvino")
+    import gc
     import sys
 
-    done = subprocess.run([sys.executable, str(ROOT / "tests" / "openvino_checks.py")], cwd=ROOT,
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0 and done.stdout.strip().endswith("openvino checks passed"), done.stderr[-2000:]
+    if not sys.platform.startswith("linux"):
+        pytest.skip("reads /proc/self/maps")
+    assert _signal_stack_is_mapped()
+    first = ReidExtractor("mifnet", small_ckpt, backend="openvino", ort_threads=1)
+    second = ReidExtractor("osnet", backend="openvino", ort_threads=1)
+    del first
+    gc.collect()
+    del second
+    gc.collect()
+    assert _signal_stack_is_mapped()

@@ -25,10 +25,13 @@
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import hashlib
 import inspect
 import io
 import os
+import sys
 import threading
 import warnings
 import weakref
@@ -163,6 +166,38 @@ _OPENVINO_COMPILE = threading.Lock()
 _INHERITED: list = []  # compiled models a forked child inherited (never freed there)
 
 
+class _SignalStack(ctypes.Structure):  # stack_t of <signal.h>
+    _fields_ = [("ss_sp", ctypes.c_void_p), ("ss_flags", ctypes.c_int), ("ss_size", ctypes.c_size_t)]
+
+
+@contextlib.contextmanager
+def _same_signal_stack():
+    """Runs the block, then gives the calling thread back the alternate signal stack it had before.
+
+    OpenVINO's CPU plugin (one per Core) replaces the alternate signal stack of the thread that
+    loads it with one it maps, and when it is destroyed it puts the previous one back only if its
+    own is still the current one, then unmaps its own. Two plugins freed in the order they were
+    made (or one freed on another thread) leave the thread on unmapped memory: the next signal with
+    a Python handler on that thread (a SIGCHLD once torch's DataLoader has set one) cannot be
+    delivered, and the kernel kills the process with SIGSEGV and no traceback (faulthandler runs on
+    the same stack). With the thread's own stack back, no thread is left on a plugin's stack."""
+    if not sys.platform.startswith("linux"):
+        yield
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    before = _SignalStack()
+    if libc.sigaltstack(None, ctypes.byref(before)) != 0:
+        yield
+        return
+    try:
+        yield
+    finally:
+        now = _SignalStack()
+        if libc.sigaltstack(None, ctypes.byref(now)) == 0 and now.ss_sp != before.ss_sp:
+            before.ss_flags &= 2  # SS_DISABLE or 0: the stack is not in use here
+            libc.sigaltstack(ctypes.byref(before), None)
+
+
 class OpenVinoGraph:
     """An ONNX graph compiled by OpenVINO for the CPU, with `streams` requests that run at once (one
     thread each): share i of a batch runs on request i, as the onnxruntime backend runs shares on one
@@ -170,7 +205,8 @@ class OpenVinoGraph:
     on the CPU's precision hints, nor on its batch or share (checked bit for bit in the tests).
 
     OpenVINO's own threads do not survive a fork: a forked child (`--jobs` workers) compiles the
-    graph again on first use, and keeps the parent's compiled model unfreed (freeing it aborts)."""
+    graph again on first use, and keeps the parent's compiled model unfreed (freeing it aborts).
+    The compiling thread keeps its own alternate signal stack (`_same_signal_stack`)."""
 
     def __init__(self, graph: bytes, streams: int, crop_shape: tuple[int, ...]) -> None:
         try:
@@ -192,10 +228,11 @@ class OpenVinoGraph:
 
         if self._requests:  # a parent's: freeing them in a forked child aborts it, so they are kept
             _INHERITED.append((self._compiled, self._requests))
-        core = ov.Core()
-        compiled = core.compile_model(core.read_model(self.graph, b""), "CPU", {
-            "NUM_STREAMS": self.streams, "INFERENCE_NUM_THREADS": self.streams,
-            "INFERENCE_PRECISION_HINT": "f32", "ENABLE_CPU_PINNING": False})
+        with _same_signal_stack():  # the CPU plugin is loaded here
+            core = ov.Core()
+            compiled = core.compile_model(core.read_model(self.graph, b""), "CPU", {
+                "NUM_STREAMS": self.streams, "INFERENCE_NUM_THREADS": self.streams,
+                "INFERENCE_PRECISION_HINT": "f32", "ENABLE_CPU_PINNING": False})
         self._outputs = len(compiled.outputs)
         self._compiled = compiled
         self._requests = [compiled.create_infer_request() for _ in range(self.streams)]

@@ -46,11 +46,10 @@ class ReIDParams:
                                           "torch.set_num_threads); null = leave torch's setting alone", ge=1)
     device: Literal["cpu", "cuda"] = param("cpu", "where the model runs")
     backend: Literal["torch", "onnxruntime", "openvino"] = param(
-        "onnxruntime", "what runs the model: onnxruntime (CPU; the packaged OSNet's shipped ONNX graph, any "
-                       "other model exported to ONNX in memory at start; 1.5-2x cheaper per crop than torch "
-                       "here), openvino (opt-in, CPU, the same graph; about 1.6x cheaper than onnxruntime here, "
-                       "see docs/results.md on forking) or torch (also on cuda). Features agree to ~1e-5 across "
-                       "backends but not bit for bit")
+        "openvino", "what runs the model: onnxruntime (CPU; the packaged OSNet's shipped ONNX graph, any other "
+                       "model exported to ONNX in memory at start; 1.5-2x cheaper per crop than torch here), "
+                       "openvino (CPU, the same graph; about 1.6x cheaper than onnxruntime here) or torch (also "
+                       "on cuda). Features agree to ~1e-5 across backends but not bit for bit")
     ort_threads: int | None = param(None, "backend onnxruntime: a batch's crops are split into this many shares run "
                                           "on as many threads at once (same features); null = one per core", ge=1)
     input_size: tuple[int, int] | None = param(
