@@ -14,7 +14,7 @@ import torch
 from helpers import ROOT, TUD_CAMPUS
 from mifkit.params import param
 from mifkit.plugins import build_registry, hookimpl
-from mifkit.refine.data import NEGATIVE, POSITIVE, JitterConfig, footage, jitter, sequence_pairs
+from mifkit.refine.data import NEGATIVE, POSITIVE, AugmentConfig, JitterConfig, augment, footage, jitter, sequence_pairs
 from mifkit.refine.evaluate import roc_auc
 from mifkit.refine.head import RefineHeadConfig, crop_context, decode, encode
 from mifkit.stages import Frame, RefineStage, SequenceInfo
@@ -68,6 +68,33 @@ def test_jitter_pairs_label_visible_people_and_background():
     assert np.std(dx) == pytest.approx(0.10 * 50, rel=0.1)
 
 
+def _sharpness(crops: np.ndarray) -> np.ndarray:
+    """Per crop: variance of the Laplacian of the grey image (high for sharp edges)."""
+    import cv2
+
+    return np.array([cv2.Laplacian(cv2.cvtColor(c, cv2.COLOR_BGR2GRAY), cv2.CV_64F).var() for c in crops])
+
+
+def test_augment_is_off_by_default_seeded_and_degrades_what_it_is_asked_to():
+    crops = sequence_pairs(TUD_CAMPUS, RefineHeadConfig(), JitterConfig(), seed=3, max_boxes=12).crops[:16]
+    rng = np.random.default_rng(5)
+    assert augment(crops, AugmentConfig(), rng) is crops  # off: untouched, and no draw taken
+    assert rng.random() == np.random.default_rng(5).random()
+    cfg = AugmentConfig(photometric=0.5, blur=0.5, lowres=0.5)
+    a, b = augment(crops, cfg, np.random.default_rng(7)), augment(crops, cfg, np.random.default_rng(7))
+    assert np.array_equal(a, b) and a.dtype == np.uint8 and a.shape == crops.shape
+    assert not np.array_equal(a, crops)
+    # the draws of crop i depend on i only: the first half of a batch augments the same alone
+    assert np.array_equal(augment(crops[:8], cfg, np.random.default_rng(7)), a[:8])
+    sharp = _sharpness(crops)
+    for kind in ("blur", "lowres"):
+        soft = _sharpness(augment(crops, AugmentConfig(**{kind: 1.0}), np.random.default_rng(1)))
+        assert (soft < sharp).all(), kind
+    photo = augment(crops, AugmentConfig(photometric=1.0), np.random.default_rng(1)).astype(float)
+    shift = np.abs(photo.mean(axis=(1, 2, 3)) - crops.astype(float).mean(axis=(1, 2, 3)))
+    assert np.median(shift) > 3  # brightness / contrast / gamma moved the mean grey level of most crops
+
+
 def test_roc_auc_counts_pairs_with_ties_as_half():
     labels = np.array([1, 1, 0, 0, -1])
     assert roc_auc(np.array([0.9, 0.8, 0.1, 0.2, 0.5]), labels) == 1.0
@@ -116,6 +143,75 @@ def test_eval_marks_sequences_the_head_was_trained_on(trained, cli, tmp_path):
     assert "TUD-Campus" in stdout and "no (trained on)" in stdout and "held-out rows only" in err
     row = json.loads((tmp_path / "eval.json").read_text())["sequences"]["TUD-Campus"]
     assert row["held_out"] is False and 0 < row["iou_before"] < 1 and 0 <= row["auc"] <= 1
+
+
+def test_augment_flags_reach_training_and_the_checkpoint(cli, tmp_path):
+    from mifkit.refine.checkpoint import load_head
+
+    base = ["refine", "train", "--data", TUD_CAMPUS, "--steps", "3", "--max-boxes", "12", "--batch-size", "8"]
+    assert cli(*base, "--out", tmp_path / "plain")[0] == 0
+    code, _, err = cli(*base, "--out", tmp_path / "aug", "--blur", "1", "--photometric", "0.5")
+    assert code == 0, err
+    plain, pck = load_head(tmp_path / "plain" / "refine_head.pt")
+    aug, ack = load_head(tmp_path / "aug" / "refine_head.pt")
+    assert pck["train_args"]["augment"] == AugmentConfig().as_dict()
+    assert ack["train_args"]["augment"]["blur"] == 1.0 and ack["train_args"]["augment"]["photometric"] == 0.5
+    assert ack["train_args"]["augment"]["lowres"] == 0.0
+    # same seed, same batches: only the degraded crops differ, and they change the weights
+    assert not torch.equal(plain.out.weight, aug.out.weight)
+    code, out, err = cli(*base, "--out", tmp_path / "bad", "--blur", "1.5")
+    assert code == 2 and "--blur" in err and len(err.strip().splitlines()) == 1
+
+
+def test_fit_shrink_is_least_squares_clipped_to_zero_one():
+    from mifkit.refine.train import fit_shrink
+
+    rng = np.random.default_rng(0)
+    t = rng.normal(size=(500, 4))
+    pred = np.column_stack([2 * t[:, 0], t[:, 1] / 2, -t[:, 2], np.zeros(500)])
+    np.testing.assert_allclose(fit_shrink(pred, t), [0.5, 1.0, 0.0, 1.0])  # 2 -> clipped, -1 -> 0, none -> 1
+    noisy = t + rng.normal(size=t.shape)  # an unbiased but noisy prediction: shrink by var(t) / var(pred)
+    np.testing.assert_allclose(fit_shrink(noisy, t), 0.5, atol=0.06)
+
+
+def _campus_copies(root, names):
+    """Sequences that are TUD-Campus under other names (other footage, by name), for fold tests."""
+    for n in names:
+        d = root / n
+        d.mkdir(parents=True)
+        (d / "img1").symlink_to(TUD_CAMPUS / "img1")
+        (d / "gt").symlink_to(TUD_CAMPUS / "gt")
+        text = (TUD_CAMPUS / "seqinfo.ini").read_text()
+        (d / "seqinfo.ini").write_text(text.replace("name=TUD-Campus", f"name={n}"))
+    return root
+
+
+def test_calibrate_shrinks_each_heads_deltas_by_factors_fitted_apart(cli, tmp_path):
+    from mifkit.refine.checkpoint import load_head
+    from mifkit.refine.train import raw_deltas
+
+    data = _campus_copies(tmp_path / "data", ["A-Campus", "B-Campus", "C-Campus"])
+    out = tmp_path / "out"
+    base = ["refine", "train", "--data", data, "--steps", "3", "--max-boxes", "12", "--batch-size", "8"]
+    code, stdout, err = cli(*base, "--out", out, "--folds", "A-Campus;B-Campus", "--final", "--calibrate")
+    assert code == 0, err
+    report = json.loads((out / "train.json").read_text())
+    assert report["train_args"]["calibrate"] is True
+    # fold 1 (A held out) is calibrated on fold 2 (B) by an inner head trained on C only
+    assert report["folds"][0]["calibration"]["sequences"] == ["B-Campus"]
+    assert report["folds"][1]["calibration"]["sequences"] == ["A-Campus"]
+    assert report["folds"][2]["calibration"]["source"] == "fold heads on their held-out folds"
+    pairs = sequence_pairs(data / "A-Campus", RefineHeadConfig(), JitterConfig(), seed=1, max_boxes=10)
+    for name in ("fold1", "fold2", "refine_head"):
+        head, ckpt = load_head(out / f"{name}.pt")
+        raw, raw_ckpt = load_head(out / f"{name}_raw.pt")
+        shrink = np.array(ckpt["data"]["calibration"]["shrink"])
+        assert shrink.shape == (4,) and ((shrink >= 0) & (shrink <= 1)).all()
+        assert "calibration" not in raw_ckpt["data"]
+        np.testing.assert_allclose(raw_deltas(head, pairs), raw_deltas(raw, pairs) * shrink, rtol=1e-4, atol=1e-5)
+        assert torch.equal(head.out.weight[4], raw.out.weight[4])  # the person logit is untouched
+    code, _, err = cli(*base, "--out", tmp_path / "bad", "--calibrate")
+    assert code == 2 and "--calibrate" in err and len(err.strip().splitlines()) == 1
 
 
 def test_shipped_head_improves_held_out_boxes():

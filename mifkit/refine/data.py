@@ -10,6 +10,10 @@ A pair is a proposal box, the crop around it and what the head should say about 
 * background boxes of person-like sizes overlapping no gt box (of any class) by `negative_iou`.
 Pairs in between (a proposal overlapping its person by 0.3-0.5) are neither, and train no score.
 Everything is drawn from a generator seeded by (seed, sequence name): same seed, same pairs.
+
+Training may also degrade a batch's crops (`AugmentConfig`, `augment`: off by default): the held-out
+moving-camera clips (MOT16-10, -11, -13) are darker, blurred by camera motion and show smaller people
+than most training footage, and a head trained without it over-fits to its few recordings.
 """
 
 from __future__ import annotations
@@ -48,6 +52,72 @@ class JitterConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Training-time degradations of the crops, each applied to a crop with its probability (0 = off,
+    the first recipe); drawn from the step's generator, so training stays seeded. The box targets are
+    unchanged: none of these moves the person in the crop."""
+
+    photometric: float = 0.0  # brightness / contrast / gamma / colour-balance change
+    blur: float = 0.0  # Gaussian (defocus) or line (camera-motion) blur
+    lowres: float = 0.0  # down- then up-sampling: a small, far person seen at the crop's size
+    brightness: float = 0.25  # std of log brightness gain
+    contrast: float = 0.25  # std of log contrast gain
+    gamma: float = 0.25  # std of log gamma
+    colour: float = 0.05  # std of the log per-channel gain
+    max_blur: float = 9.0  # longest motion-blur line, crop pixels (Gaussian sigma up to max_blur / 6)
+    max_downscale: float = 4.0  # strongest down-sampling factor of lowres
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def active(self) -> bool:
+        return self.photometric > 0 or self.blur > 0 or self.lowres > 0
+
+
+def augment(crops: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """Degraded copies of uint8 crops (N, H, W, 3). With every probability 0 the crops come back
+    unchanged and `rng` is not drawn from. Each crop draws the same number of values whether or not it
+    is degraded (photometric, then blur, then lowres), so the draws of crop i depend only on i."""
+    if not cfg.active:
+        return crops
+    out = crops.copy()
+    n, h, w = crops.shape[:3]
+    for i in range(n):
+        u = rng.random(3)
+        g = rng.normal(0, 1, 6)
+        blur_kind, blur_size, blur_angle, down = rng.random(), rng.random(), rng.uniform(0, np.pi), rng.random()
+        img = out[i]
+        if u[0] < cfg.photometric:
+            x = img.astype(np.float32) / 255.0
+            x = x ** float(np.exp(g[0] * cfg.gamma))
+            mean = x.mean()
+            x = (x - mean) * float(np.exp(g[1] * cfg.contrast)) + mean
+            x = x * float(np.exp(g[2] * cfg.brightness)) * np.exp(g[3:6] * cfg.colour).astype(np.float32)
+            img = np.clip(x * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        if u[1] < cfg.blur:
+            if blur_kind < 0.5:  # defocus
+                sigma = 0.5 + blur_size * (cfg.max_blur / 6 - 0.5)
+                img = cv2.GaussianBlur(img, (0, 0), sigmaX=max(sigma, 0.3))
+            else:  # camera motion: a line of length 3..max_blur at a random angle
+                length = 3 + blur_size * (cfg.max_blur - 3)
+                k = int(np.ceil(length)) | 1
+                kernel = np.zeros((k, k), np.float32)
+                c, r = k // 2, length / 2
+                dx, dy = np.cos(blur_angle) * r, np.sin(blur_angle) * r
+                cv2.line(kernel, (int(round(c - dx)), int(round(c - dy))), (int(round(c + dx)), int(round(c + dy))),
+                         1.0, 1)
+                img = cv2.filter2D(img, -1, kernel / kernel.sum(), borderType=cv2.BORDER_REFLECT)
+        if u[2] < cfg.lowres:
+            f = 1.5 + down * (cfg.max_downscale - 1.5)
+            small = cv2.resize(img, (max(2, int(round(w / f))), max(2, int(round(h / f)))),
+                               interpolation=cv2.INTER_AREA)
+            img = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+        out[i] = img
+    return out
 
 
 @dataclass

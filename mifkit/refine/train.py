@@ -4,6 +4,15 @@ Folds are by sequence (`--folds "A,B;C;..."`): each fold trains a head on every 
 (minus those sharing its footage: MOT16-05-30 and MOT17-05-FRCNN are one recording) and reports
 the held-out fold's figures only. `--final` also trains on everything: the head to ship.
 
+`--calibrate` shrinks each head's four box deltas toward zero by per-delta factors in [0, 1] fitted
+(least squares) on footage the head was not trained on, so a head says "leave the box" as much as it
+is wrong on unseen recordings: a fold head's factors come from an inner head trained on its training
+sequences minus the next fold's (`--folds` order, cyclic) and evaluated there; the final head's from
+the uncalibrated fold heads on their held-out folds. Calibration proposals are drawn with their own
+seed (seed + CALIBRATION_SEED_OFFSET), apart from training and evaluation. The factors are folded
+into the output layer (the checkpoint format is unchanged) and recorded in the checkpoint's
+`data.calibration`; the uncalibrated head is kept beside it as `*_raw.pt`.
+
 Seeded and deterministic on the CPU (fixed torch seed, deterministic algorithms, per-step batch
 draws from a generator seeded by (seed, step)); one torch thread unless `--threads`. Checkpoints are
 written atomically and carry the training flags, the jitter and the sequences trained on.
@@ -12,6 +21,7 @@ written atomically and carry the training flags, the jitter and the sequences tr
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import time
@@ -25,10 +35,41 @@ from mifkit.errors import MifkitError
 from mifkit.io.atomic import atomic_write_text
 from mifkit.io.mot import find_sequences
 from mifkit.refine.checkpoint import save_checkpoint
-from mifkit.refine.data import NEGATIVE, POSITIVE, JitterConfig, Pairs, footage, sequence_pairs
+from mifkit.refine.data import NEGATIVE, POSITIVE, AugmentConfig, JitterConfig, Pairs, augment, footage, sequence_pairs
 from mifkit.refine.evaluate import EVAL_SEED_OFFSET, evaluate_pairs, format_table
 from mifkit.refine.head import RefineHead, RefineHeadConfig, count_parameters
 from mifkit.reid.data import to_model_input
+
+CALIBRATION_SEED_OFFSET = 2_000_003
+
+
+@torch.inference_mode()
+def raw_deltas(model: RefineHead, pairs: Pairs, *, batch_size: int = 256) -> np.ndarray:
+    """The head's four scaled deltas (N, 4) for every pair's crop (on the device the head is on)."""
+    model.eval()
+    device = next(model.parameters()).device
+    out = np.empty((len(pairs), 4), dtype=np.float64)
+    for s in range(0, len(pairs), batch_size):
+        x = to_model_input(pairs.crops[s:s + batch_size]).to(device)
+        out[s:s + batch_size] = model(x)[:, :4].float().cpu().numpy()
+    return out
+
+
+def fit_shrink(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Per column, the factor a in [0, 1] minimising sum (a * pred - target)^2 (1 where pred is all 0)."""
+    pred, target = np.asarray(pred, dtype=np.float64), np.asarray(target, dtype=np.float64)
+    den = (pred ** 2).sum(axis=0)
+    a = np.divide((pred * target).sum(axis=0), den, out=np.ones(pred.shape[1]), where=den > 0)
+    return np.clip(a, 0.0, 1.0)
+
+
+def apply_shrink(model: RefineHead, shrink: np.ndarray) -> RefineHead:
+    """Scale the head's four delta outputs by `shrink` (the person logit is untouched), in place."""
+    f = torch.as_tensor(np.asarray(shrink), dtype=model.out.weight.dtype, device=model.out.weight.device)
+    with torch.no_grad():
+        model.out.weight[:4] *= f[:, None]
+        model.out.bias[:4] *= f
+    return model
 
 
 def check_device(device: str) -> None:
@@ -73,10 +114,12 @@ def load_pairs(seq_dirs: list[Path], head: RefineHeadConfig, jitter: JitterConfi
 
 
 def train_head(pairs: Pairs, *, steps: int, batch_size: int, lr: float, seed: int, device: str = "cpu",
-               config: RefineHeadConfig | None = None, log=None) -> tuple[RefineHead, list[dict]]:
+               config: RefineHeadConfig | None = None, augment_config: AugmentConfig | None = None,
+               log=None) -> tuple[RefineHead, list[dict]]:
     """Adam with cosine decay; loss = smooth-L1 on the scaled deltas of regressed pairs + BCE on the
     person score of labelled pairs (positives weighted up to balance the negatives). Half of each
-    batch is flipped left-right (dx flips sign)."""
+    batch is flipped left-right (dx flips sign); `augment_config` degrades the crops (off: None)."""
+    aug = augment_config or AugmentConfig()
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True)
     model = RefineHead(config).to(device).train()
@@ -97,6 +140,7 @@ def train_head(pairs: Pairs, *, steps: int, batch_size: int, lr: float, seed: in
         flip = rng.random(batch_size) < 0.5
         crops = pairs.crops[idx].copy()
         crops[flip] = crops[flip, :, ::-1]
+        crops = augment(crops, aug, rng)
         x = to_model_input(crops).to(device)
         t = targets[idx].clone()
         t[torch.from_numpy(flip), 0] *= -1
@@ -134,6 +178,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-boxes", type=int, default=800, help="gt people sampled per sequence")
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame")
+    p.add_argument("--photometric", type=float, default=0.0, help="share of training crops given a random "
+                   "brightness / contrast / gamma / colour change (default 0: off)")
+    p.add_argument("--blur", type=float, default=0.0, help="share of training crops blurred (defocus or "
+                   "camera-motion line, up to 9 px; default 0: off)")
+    p.add_argument("--lowres", type=float, default=0.0, help="share of training crops down-sampled 1.5-4x "
+                   "and back (default 0: off)")
+    p.add_argument("--calibrate", action="store_true", help="shrink each head's box deltas toward zero by "
+                   "factors fitted on footage it was not trained on (needs 2+ folds; an inner head per fold)")
     p.add_argument("--device", default="cpu", help="cpu, or cuda when a GPU is lent")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 on a shared machine)")
 
@@ -144,15 +196,22 @@ def run(args) -> int:
             raise MifkitError(f"--{flag.replace('_', '-')}: expected a positive integer, got {getattr(args, flag)}")
     if not (args.lr > 0):
         raise MifkitError(f"--lr: expected a positive number, got {args.lr}")
+    for flag in ("photometric", "blur", "lowres"):
+        if not (0.0 <= getattr(args, flag) <= 1.0):
+            raise MifkitError(f"--{flag}: expected a share between 0 and 1, got {getattr(args, flag)}")
     check_device(args.device)
     torch.set_num_threads(args.threads)
     seq_dirs = select_sequences(args.data, args.sequences)
     names = [s.name for s in seq_dirs]
     folds = parse_folds(args.folds, names)
+    if args.calibrate and len(folds) < 2:
+        raise MifkitError("--calibrate: needs --folds with at least two folds (a fold head is calibrated "
+                          "on the next fold)")
     head_cfg, jit = RefineHeadConfig(), JitterConfig()
+    aug = AugmentConfig(photometric=args.photometric, blur=args.blur, lowres=args.lowres)
     train_args = {"steps": args.steps, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
                   "max_boxes": args.max_boxes, "frame_stride": args.frame_stride, "jitter": jit.as_dict(),
-                  "folds": args.folds}
+                  "augment": aug.as_dict(), "calibrate": bool(args.calibrate), "folds": args.folds}
     print(f"sampling pairs from {len(seq_dirs)} sequences ...", flush=True)
     train_pairs = {s.name: load_pairs([s], head_cfg, jit, seed=args.seed, max_boxes=args.max_boxes,
                                       frame_stride=args.frame_stride) for s in seq_dirs}
@@ -163,6 +222,10 @@ def run(args) -> int:
     jobs: list[tuple[int | None, list[str]]] = [(k, fold) for k, fold in enumerate(folds)]
     if args.final or not folds:
         jobs.append((None, []))
+    fit = dict(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
+               config=head_cfg, augment_config=aug, log=lambda r: print(f"  {r}", flush=True))
+    cal_seed = args.seed + CALIBRATION_SEED_OFFSET
+    raw_folds: list[tuple[RefineHead, list[str]]] = []  # uncalibrated fold heads, for the final's factors
     for k, held in jobs:
         held_footage = {footage(n) for n in held}
         used = [n for n in names if footage(n) not in held_footage]
@@ -170,21 +233,61 @@ def run(args) -> int:
             raise MifkitError(f"--folds: fold {k + 1 if k is not None else ''} leaves no sequence to train on")
         tag = f"fold {k + 1} (held out: {', '.join(held)})" if k is not None else "final (all sequences)"
         print(f"training {tag} on {len(used)} sequences", flush=True)
-        model, history = train_head(Pairs.concat([train_pairs[n] for n in used]), steps=args.steps,
-                                    batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
-                                    config=head_cfg, log=lambda r: print(f"  {r}", flush=True))
+        model, history = train_head(Pairs.concat([train_pairs[n] for n in used]), **fit)
+        calibration = None
+        if args.calibrate:
+            if k is not None:  # an inner head without the next fold, evaluated on it
+                cal = folds[(k + 1) % len(folds)]
+                cal_footage = {footage(n) for n in cal}
+                inner_used = [n for n in used if footage(n) not in cal_footage]
+                if not inner_used:
+                    raise MifkitError(f"--calibrate: fold {k + 1} leaves no sequence for its inner head")
+                print(f"  calibration: inner head on {len(inner_used)} sequences, evaluated on {', '.join(cal)}",
+                      flush=True)
+                inner, _ = train_head(Pairs.concat([train_pairs[n] for n in inner_used]), **fit)
+                cal_pairs = load_pairs([s for s in seq_dirs if s.name in cal], head_cfg, jit, seed=cal_seed,
+                                       max_boxes=args.max_boxes)
+                pred = raw_deltas(inner, cal_pairs)[cal_pairs.regress]
+                target = cal_pairs.targets[cal_pairs.regress]
+                raw_folds.append((model, held))
+            else:  # the fold heads on their held-out folds
+                preds, targets = [], []
+                for fold_model, fold_held in raw_folds:
+                    cal_pairs = load_pairs([s for s in seq_dirs if s.name in fold_held], head_cfg, jit,
+                                           seed=cal_seed, max_boxes=args.max_boxes)
+                    preds.append(raw_deltas(fold_model, cal_pairs)[cal_pairs.regress])
+                    targets.append(cal_pairs.targets[cal_pairs.regress])
+                cal = [n for _, fold_held in raw_folds for n in fold_held]
+                pred, target = np.concatenate(preds), np.concatenate(targets)
+            shrink = fit_shrink(pred, target)
+            calibration = {"shrink": [round(float(v), 6) for v in shrink], "sequences": cal, "pairs": len(pred),
+                           "source": "inner head" if k is not None else "fold heads on their held-out folds"}
+            print(f"  calibration: delta shrink {calibration['shrink']} from {len(pred)} pairs", flush=True)
+        name = f"fold{k + 1}.pt" if k is not None else "refine_head.pt"
+        data = {"train_sequences": used, "held_out": held}
+        if calibration is not None:
+            raw_eval = {}
+            if held:
+                eval_pairs = load_pairs([s for s in seq_dirs if s.name in held], head_cfg, jit,
+                                        seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
+                raw_eval = evaluate_pairs(model, eval_pairs, device=args.device)
+            save_checkpoint(args.out / name.replace(".pt", "_raw.pt"), model.cpu(), train_args=train_args,
+                            data=data, history=history, held_out_eval=raw_eval)
+            # the raw head stays in raw_folds for the final's factors: calibrate a copy
+            model = apply_shrink(copy.deepcopy(model), np.array(calibration["shrink"]))
+            data = {**data, "calibration": calibration}
         held_eval = {}
         if held:
             eval_pairs = load_pairs([s for s in seq_dirs if s.name in held], head_cfg, jit,
                                     seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
             held_eval = evaluate_pairs(model, eval_pairs, device=args.device)
             print(format_table(held_eval), flush=True)
-        name = f"fold{k + 1}.pt" if k is not None else "refine_head.pt"
-        save_checkpoint(args.out / name, model.cpu(), train_args=train_args,
-                        data={"train_sequences": used, "held_out": held}, history=history,
+        save_checkpoint(args.out / name, model.cpu(), train_args=train_args, data=data, history=history,
                         held_out_eval=held_eval)
-        report["folds"].append({"checkpoint": name, "held_out": held, "train_sequences": used,
-                                "held_out_eval": held_eval})
+        entry = {"checkpoint": name, "held_out": held, "train_sequences": used, "held_out_eval": held_eval}
+        if calibration is not None:
+            entry["calibration"] = calibration
+        report["folds"].append(entry)
     report["parameters"] = count_parameters(RefineHead(head_cfg))
     report["model_config"] = head_cfg.as_dict()
     atomic_write_text(args.out / "train.json", json.dumps(report, indent=2, sort_keys=True) + "\n")
@@ -192,4 +295,5 @@ def run(args) -> int:
     return 0
 
 
-__all__ = ["add_arguments", "run", "train_head", "load_pairs", "select_sequences", "check_device"]
+__all__ = ["add_arguments", "run", "train_head", "fit_shrink", "apply_shrink", "raw_deltas", "load_pairs",
+           "select_sequences", "check_device"]
