@@ -117,7 +117,7 @@ class DetectionFilter:
         norm = self.scale.normalize(scores)
         rows = None  # None: every input row, in order (the common case costs nothing)
         # most frames keep every box: then the lowest score says so in one cheap call
-        if p.min_height > 0 or (p.min_score is not None and len(norm) and norm[norm.argmin()] < p.min_score):
+        if p.min_height > 0 or (p.min_score is not None and len(norm) and norm.item(norm.argmin()) < p.min_score):
             keep = True if p.min_score is None else norm >= p.min_score
             if p.min_height > 0:
                 keep = keep & ((boxes[:, 3] - boxes[:, 1]) >= p.min_height)
@@ -153,8 +153,8 @@ def _as_boxes(boxes, scores) -> tuple[np.ndarray, np.ndarray]:
         if not math.isfinite(np.dot(s, s)):
             raise ValueError("scores: NaN, infinite or absurdly large (> 1e154) score")
         raise ValueError("boxes_xyxy, scores: absurdly large values (sums of squares beyond 1e308)")
-    sides = np.dot(b, _SIDES).ravel()
-    if sides[sides.argmin()] < 0:
+    sides = np.dot(b, _SIDES)  # (N, 2); argmin's flat index and item(): no ravel, a Python float
+    if sides.item(sides.argmin()) < 0:
         raise ValueError("boxes_xyxy: x2 < x1 or y2 < y1 (expected x1, y1, x2, y2, not x, y, w, h)")
     return b, s
 
@@ -532,7 +532,7 @@ class Tracker:
             block[:, 0] = f
             block[:, 1] = ids
             block[:, 2:6] = boxes
-            if rep_det[rep_det.argmin()] >= 0:  # the usual case: every reported track was matched
+            if rep_det.item(rep_det.argmin()) >= 0:  # the usual case: every reported track was matched
                 block[:, 6] = raw[rep_det]
                 origin = rep_det if input_rows is None else input_rows[rep_det]
             else:
@@ -541,13 +541,13 @@ class Tracker:
             block.setflags(write=False)  # the caller gets views of it; `finish` concatenates copies
             if self.offline:
                 self._rows.append(block)
-            confirmed = lifecycle.confirmed(view, frame)[rep_rows].nonzero()[0]
-            if len(confirmed) == len(rep_rows):
+            confirmed = lifecycle.confirmed(view, frame)[rep_rows]
+            if confirmed.item(confirmed.argmin()):  # argmin of a bool array: the first False, if any
                 tracks = Tracks(f, ids, block[:, 2:6], block[:, 6], origin)
-            elif len(confirmed):
-                part = block[confirmed]  # a copy: read-only too, like every `Tracks` array from the tracker
+            elif len(shown := confirmed.nonzero()[0]):
+                part = block[shown]  # a copy: read-only too, like every `Tracks` array from the tracker
                 part.setflags(write=False)
-                tracks = Tracks(f, ids[confirmed], part[:, 2:6], part[:, 6], origin[confirmed])
+                tracks = Tracks(f, ids[shown], part[:, 2:6], part[:, 6], origin[shown])
         keep = lifecycle.keep(view, frame)
         if len(ended):
             keep = keep.copy()
