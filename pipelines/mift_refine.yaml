@@ -5,7 +5,7 @@
 # cross-validation by sequence uses (held-out figures: docs/results.md, "Refine"); with this small
 # head it is a cautious one:
 # - box_weight 0.5: a track's box moves half way from its motion prediction to the refined box (the
-#   head's boxes are loose, held-out IoU 0.67-0.76);
+#   head's boxes are loose, held-out IoU 0.71-0.77; the policy was chosen with the first heads);
 # - min_person_score 0, trust_score 0: the person score ends no track and every refined box is used
 #   (ending tracks on the head's score cost IDF1 on the held-out folds);
 # - birth_iou 0.3: an unmatched detection overlapping a refined track box by more starts no track
