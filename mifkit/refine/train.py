@@ -264,7 +264,7 @@ def run(args) -> int:
                            "source": "inner head" if k is not None else "fold heads on their held-out folds"}
             print(f"  calibration: delta shrink {calibration['shrink']} from {len(pred)} pairs", flush=True)
         name = f"fold{k + 1}.pt" if k is not None else "refine_head.pt"
-        data = {"train_sequences": used, "held_out": held}
+        data: dict[str, object] = {"train_sequences": used, "held_out": held}
         if calibration is not None:
             raw_eval = {}
             if held:
