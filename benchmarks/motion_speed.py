@@ -14,6 +14,11 @@ as a second, implementation-independent reference. Pipeline and baselines are ru
 repeat), and each loop's figure is the sum over sequences of its least disturbed run of each
 sequence (other processes on a shared machine disturb one sequence at a time); the median of the
 repeats' whole-pass totals is printed beside it.
+
+`--interleave frames` times only the pipeline's `Tracker.update` against its v0 loop, the two run
+frame by frame in turn (each frame's first alternates), and prints the ratio of each whole pass:
+other load on a shared machine then slows both loops alike, where the per-sequence order only
+spreads it.
 """
 
 from __future__ import annotations
@@ -129,6 +134,46 @@ def tracker_seconds(pipeline, registry, seq_dir, options, keep: dict | None = No
     return r.frames, r.loop_seconds
 
 
+def interleaved_seconds(pipeline, registry, seq_dir, options, first: int) -> tuple[int, float, float]:
+    """(frames, Tracker seconds, v0 seconds) of `Tracker.update` and the v0 loop run frame by frame in
+    turn (which one goes first alternates per frame, from `first`): both meet the same machine state
+    at once, so other load on a shared machine slows both alike. Fed as `track_sequence` feeds it."""
+    from runner_loop_v0 import legacy_frames
+
+    from mifkit.io.mot import read_detections, read_seqinfo
+    from mifkit.runner import CameraMotionSource, sequence_score_scale
+    from mifkit.tracker import Tracker
+
+    seq = read_seqinfo(seq_dir)
+    table = read_detections(seq_dir / "det" / "det.txt", seq)
+    tracker = Tracker(pipeline, frame_size=(seq.width, seq.height), fps=seq.frame_rate, name=seq.name,
+                      score_scale=sequence_score_scale(pipeline, seq), registry=registry)
+    cached = CameraMotionSource(tracker.stages["camera"], seq, options.camera_motion_dir,
+                                pipeline.stages["motion"].name).cached if tracker.uses_camera_motion else None
+    if tracker.uses_camera_motion and cached is None:
+        raise SystemExit(f"{seq_dir.name}: --interleave frames reads camera motion from files")
+    bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left").tolist()
+    v0 = legacy_frames(seq_dir, pipeline, registry, options)
+    v0_seconds = 0.0
+    for f in range(1, seq.length + 1):
+        lo, hi = bounds[f - 1], bounds[f]
+        warp = None if cached is None else cached[f - 1]
+        if (f + first) % 2:
+            tracker.update(table.boxes[lo:hi], table.scores[lo:hi], camera_warp=warp)
+            v0_seconds += next(v0)
+        else:
+            v0_seconds += next(v0)
+            tracker.update(table.boxes[lo:hi], table.scores[lo:hi], camera_warp=warp)
+    try:
+        next(v0)
+        raise SystemExit(f"{seq_dir.name}: the v0 loop has more frames than the sequence")
+    except StopIteration as done:
+        v0_rows = done.value[1]
+    if not np.array_equal(tracker.finish(), v0_rows):
+        raise SystemExit(f"runner_v0 and Tracker disagree on {seq_dir.name}: not the same work")
+    return seq.length, tracker.timings.loop_seconds, v0_seconds
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="folder of MOTChallenge sequences")
@@ -139,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="cpu: time loops by this thread's CPU time, which a loaded machine disturbs less")
+    ap.add_argument("--interleave", choices=("sequences", "frames"), default="sequences",
+                    help="frames: only the pipeline's Tracker against its v0 loop, frame by frame in turn "
+                         "(steadier on a loaded machine)")
     args = ap.parse_args(argv)
     if args.clock == "cpu":  # every loop timer (Tracker, the v0 loop, PlainSort) reads time.perf_counter
         time.perf_counter = time.thread_time
@@ -154,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     seq_dirs = find_sequences(Path(args.data))
     named = {"pipeline": resolve_pipeline(args.pipeline, registry),
              "baseline": resolve_pipeline(args.baseline, registry)}
+    if args.interleave == "frames":
+        return frames_main(named["pipeline"], registry, seq_dirs, options, args.repeats)
     keys = (*named, "runner_v0", "plain_sort")
     rows: dict = {}
     runs = {  # one sequence through one loop: (frames, loop seconds)
@@ -189,6 +239,22 @@ def main(argv: list[str] | None = None) -> int:
     for base in ("runner_v0", "baseline", "plain_sort"):
         print(f"ratio {names['pipeline']} / {names[base]}: {best['pipeline'] / best[base]:.2f} "
               f"(median passes: {median['pipeline'] / median[base]:.2f})")
+    return 0
+
+
+def frames_main(pipeline, registry, seq_dirs, options, repeats: int) -> int:
+    """--interleave frames: per repeat, every sequence through both loops at once; the ratio per pass."""
+    ratios = []
+    for rep in range(max(1, repeats)):
+        frames, tracker, v0 = 0, 0.0, 0.0
+        for i, seq_dir in enumerate(seq_dirs):
+            n, t, v = interleaved_seconds(pipeline, registry, seq_dir, options, first=rep + i)
+            frames, tracker, v0 = frames + n, tracker + t, v0 + v
+        ratios.append(v0 / tracker)
+        print(f"pass {rep + 1}: {pipeline.name} Tracker {frames / tracker:.0f} frames/s, v0 loop {frames / v0:.0f} "
+              f"frames/s over {frames} frames, frame-interleaved; ratio {v0 / tracker:.3f}", flush=True)
+    print(f"ratio {pipeline.name} / {pipeline.name} (v0 loop), frame-interleaved: median of {len(ratios)} "
+          f"passes {statistics.median(ratios):.3f} (range {min(ratios):.3f}-{max(ratios):.3f})")
     return 0
 
 

@@ -9,6 +9,7 @@ returns its result rows so the benchmark can check both loops tracked the same t
 from __future__ import annotations
 
 import time
+from typing import Generator
 
 import numpy as np
 
@@ -22,6 +23,19 @@ from mifkit.tracks import TrackStore
 
 def legacy_track(seq_dir, pipeline, registry, options) -> tuple[int, float, np.ndarray]:
     """(frames, loop seconds, result rows) of the pre-Tracker loop on one sequence folder."""
+    frames = legacy_frames(seq_dir, pipeline, registry, options)
+    loop = 0.0
+    while True:
+        try:
+            loop += next(frames)
+        except StopIteration as done:
+            n, rows = done.value
+            return n, loop, rows
+
+
+def legacy_frames(seq_dir, pipeline, registry, options) -> Generator[float, None, tuple[int, np.ndarray]]:
+    """The pre-Tracker loop one frame per `next`: yields each frame's seconds (timed like one
+    `Tracker.update` call, so both loops are sums of per-frame times), returns (frames, rows)."""
     seq = read_seqinfo(seq_dir)
     table = read_detections(seq_dir / "det" / "det.txt", seq)
     table = preprocess_detections(table, pipeline.detections, sequence_score_scale(pipeline, seq))
@@ -48,8 +62,8 @@ def legacy_track(seq_dir, pipeline, registry, options) -> tuple[int, float, np.n
     dof = getattr(motion, "distance_dof", 4)
 
     bounds = np.searchsorted(table.frames, np.arange(1, seq.length + 2), side="left")
-    loop_start = clock()
     for f in range(1, seq.length + 1):
+        frame_start = clock()
         lo, hi = bounds[f - 1], bounds[f]
         dets = Detections(table.boxes[lo:hi], table.scores[lo:hi])
         raw = raw_scores[lo:hi]
@@ -149,8 +163,9 @@ def legacy_track(seq_dir, pipeline, registry, options) -> tuple[int, float, np.n
                 block[:, 6] = scores
                 out_rows.append(block)
             store.keep(lifecycle.keep(view, frame))
-        timers["lifecycle"] += clock() - t12
-    loop_seconds = clock() - loop_start
+        end = clock()
+        timers["lifecycle"] += end - t12
+        yield end - frame_start
 
     rows = np.concatenate(out_rows) if out_rows else np.zeros((0, 7))
-    return seq.length, loop_seconds, lifecycle.finalize(rows)
+    return seq.length, lifecycle.finalize(rows)
