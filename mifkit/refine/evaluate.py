@@ -40,18 +40,23 @@ def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float:
 
 
 @torch.inference_mode()
-def predict(model, pairs: Pairs, *, device: str = "cpu", batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """Refined boxes and person probabilities of every pair's proposal."""
-    from mifkit.refine.head import decode
+def head_outputs(model, pairs: Pairs, *, device: str | torch.device = "cpu", batch_size: int = 256) -> np.ndarray:
+    """The head's raw outputs (N, 5) float32 for every pair's crop: four scaled deltas, the person logit."""
     from mifkit.reid.data import to_model_input
 
     model.eval()
-    boxes, scores = np.empty((len(pairs), 4)), np.empty(len(pairs))
+    out = np.empty((len(pairs), 5), dtype=np.float32)
     for s in range(0, len(pairs), batch_size):
-        out = model(to_model_input(pairs.crops[s:s + batch_size]).to(device)).float().cpu().numpy()
-        boxes[s:s + batch_size] = decode(pairs.proposals[s:s + batch_size], out[:, :4])
-        scores[s:s + batch_size] = 1.0 / (1.0 + np.exp(-out[:, 4].astype(np.float64)))
-    return boxes, scores
+        out[s:s + batch_size] = model(to_model_input(pairs.crops[s:s + batch_size]).to(device)).float().cpu().numpy()
+    return out
+
+
+def predict(model, pairs: Pairs, *, device: str = "cpu", batch_size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """Refined boxes and person probabilities of every pair's proposal."""
+    from mifkit.refine.head import decode
+
+    out = head_outputs(model, pairs, device=device, batch_size=batch_size)
+    return decode(pairs.proposals, out[:, :4]), 1.0 / (1.0 + np.exp(-out[:, 4].astype(np.float64)))
 
 
 def evaluate_pairs(model, pairs: Pairs, *, device: str = "cpu") -> dict[str, dict]:

@@ -36,23 +36,16 @@ from mifkit.io.atomic import atomic_write_text
 from mifkit.io.mot import find_sequences
 from mifkit.refine.checkpoint import save_checkpoint
 from mifkit.refine.data import NEGATIVE, POSITIVE, AugmentConfig, JitterConfig, Pairs, augment, footage, sequence_pairs
-from mifkit.refine.evaluate import EVAL_SEED_OFFSET, evaluate_pairs, format_table
+from mifkit.refine.evaluate import EVAL_SEED_OFFSET, evaluate_pairs, format_table, head_outputs
 from mifkit.refine.head import RefineHead, RefineHeadConfig, count_parameters
 from mifkit.reid.data import to_model_input
 
 CALIBRATION_SEED_OFFSET = 2_000_003
 
 
-@torch.inference_mode()
-def raw_deltas(model: RefineHead, pairs: Pairs, *, batch_size: int = 256) -> np.ndarray:
+def raw_deltas(model: RefineHead, pairs: Pairs) -> np.ndarray:
     """The head's four scaled deltas (N, 4) for every pair's crop (on the device the head is on)."""
-    model.eval()
-    device = next(model.parameters()).device
-    out = np.empty((len(pairs), 4), dtype=np.float64)
-    for s in range(0, len(pairs), batch_size):
-        x = to_model_input(pairs.crops[s:s + batch_size]).to(device)
-        out[s:s + batch_size] = model(x)[:, :4].float().cpu().numpy()
-    return out
+    return head_outputs(model, pairs, device=next(model.parameters()).device)[:, :4].astype(np.float64)
 
 
 def fit_shrink(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -265,21 +258,17 @@ def run(args) -> int:
             print(f"  calibration: delta shrink {calibration['shrink']} from {len(pred)} pairs", flush=True)
         name = f"fold{k + 1}.pt" if k is not None else "refine_head.pt"
         data: dict[str, object] = {"train_sequences": used, "held_out": held}
+        eval_pairs = load_pairs([s for s in seq_dirs if s.name in held], head_cfg, jit,
+                                seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes) if held else None
         if calibration is not None:
-            raw_eval = {}
-            if held:
-                eval_pairs = load_pairs([s for s in seq_dirs if s.name in held], head_cfg, jit,
-                                        seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
-                raw_eval = evaluate_pairs(model, eval_pairs, device=args.device)
+            raw_eval = evaluate_pairs(model, eval_pairs, device=args.device) if eval_pairs is not None else {}
             save_checkpoint(args.out / name.replace(".pt", "_raw.pt"), model.cpu(), train_args=train_args,
                             data=data, history=history, held_out_eval=raw_eval)
             # the raw head stays in raw_folds for the final's factors: calibrate a copy
             model = apply_shrink(copy.deepcopy(model), np.array(calibration["shrink"]))
             data = {**data, "calibration": calibration}
         held_eval = {}
-        if held:
-            eval_pairs = load_pairs([s for s in seq_dirs if s.name in held], head_cfg, jit,
-                                    seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
+        if eval_pairs is not None:
             held_eval = evaluate_pairs(model, eval_pairs, device=args.device)
             print(format_table(held_eval), flush=True)
         save_checkpoint(args.out / name, model.cpu(), train_args=train_args, data=data, history=history,
