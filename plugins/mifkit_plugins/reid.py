@@ -50,8 +50,8 @@ class ReIDParams:
                        "model exported to ONNX in memory at start; 1.5-2x cheaper per crop than torch here), "
                        "openvino (CPU, the same graph; about 1.6x cheaper than onnxruntime here) or torch (also "
                        "on cuda). Features agree to ~1e-5 across backends but not bit for bit")
-    ort_threads: int | None = param(None, "backend onnxruntime: a batch's crops are split into this many shares run "
-                                          "on as many threads at once (same features); null = one per core", ge=1)
+    ort_threads: int | None = param(None, "backends onnxruntime and openvino: a batch's crops are split into this "
+                                          "many shares run at once (same features); null = one per core", ge=1)
     input_size: tuple[int, int] | None = param(
         None, "crop size [height, width] fed to the model; null = the size it was trained with "
               "(OSNet 256x128, the paper model 128x64). Smaller is faster and less accurate")
@@ -124,7 +124,7 @@ class _ExtractorReID(ReIDStage[ReIDParams]):
 
     def __init__(self, params: ReIDParams, sequence: SequenceInfo) -> None:
         super().__init__(params, sequence)
-        if params.num_threads is not None and params.backend == "torch":  # onnxruntime: ort_threads
+        if params.num_threads is not None and params.backend == "torch":  # onnxruntime, openvino: ort_threads
             import torch
 
             torch.set_num_threads(int(params.num_threads))
