@@ -7,7 +7,8 @@
 The loop time is the time spent inside `Tracker.update` (the frame loop only: no file reading or
 writing). `runner_v0` is the pipeline again through the frame loop as the runner ran it before the
 `Tracker` existed (`runner_loop_v0.py`, frozen): the ratio pipeline / runner_v0 is the cost of the
-public per-frame API (per-frame input checks and preprocessing, the returned `Tracks`).
+public per-frame API as `mifkit run` uses it (per-frame preprocessing, the returned `Tracks`; the
+input checks are skipped with `check_input=False`, since its files were validated when read).
 A plain-numpy SORT loop (`PlainSort`, no mifkit stages, same detections as the baseline) is timed
 as a second, implementation-independent reference. Pipeline and baselines are run alternately
 `repeats` times: each sequence goes through the four loops back to back (in an order rotated per
@@ -18,7 +19,8 @@ repeats' whole-pass totals is printed beside it.
 `--interleave frames` times only the pipeline's `Tracker.update` against its v0 loop, the two run
 frame by frame in turn (each frame's first alternates), and prints the ratio of each whole pass:
 other load on a shared machine then slows both loops alike, where the per-sequence order only
-spreads it.
+spreads it. `--check-input` times `update` with its per-frame input checks on, as a user's own
+detection loop calls it.
 """
 
 from __future__ import annotations
@@ -134,10 +136,12 @@ def tracker_seconds(pipeline, registry, seq_dir, options, keep: dict | None = No
     return r.frames, r.loop_seconds
 
 
-def interleaved_seconds(pipeline, registry, seq_dir, options, first: int) -> tuple[int, float, float]:
+def interleaved_seconds(pipeline, registry, seq_dir, options, first: int,
+                        check_input: bool = False) -> tuple[int, float, float]:
     """(frames, Tracker seconds, v0 seconds) of `Tracker.update` and the v0 loop run frame by frame in
     turn (which one goes first alternates per frame, from `first`): both meet the same machine state
-    at once, so other load on a shared machine slows both alike. Fed as `track_sequence` feeds it."""
+    at once, so other load on a shared machine slows both alike. Fed as `track_sequence` feeds it
+    (files validated once: `check_input=False`), or with `check_input` as a user's own loop does."""
     from runner_loop_v0 import legacy_frames
 
     from mifkit.io.mot import read_detections, read_seqinfo
@@ -159,11 +163,11 @@ def interleaved_seconds(pipeline, registry, seq_dir, options, first: int) -> tup
         lo, hi = bounds[f - 1], bounds[f]
         warp = None if cached is None else cached[f - 1]
         if (f + first) % 2:
-            tracker.update(table.boxes[lo:hi], table.scores[lo:hi], camera_warp=warp)
+            tracker.update(table.boxes[lo:hi], table.scores[lo:hi], camera_warp=warp, check_input=check_input)
             v0_seconds += next(v0)
         else:
             v0_seconds += next(v0)
-            tracker.update(table.boxes[lo:hi], table.scores[lo:hi], camera_warp=warp)
+            tracker.update(table.boxes[lo:hi], table.scores[lo:hi], camera_warp=warp, check_input=check_input)
     try:
         next(v0)
         raise SystemExit(f"{seq_dir.name}: the v0 loop has more frames than the sequence")
@@ -187,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--interleave", choices=("sequences", "frames"), default="sequences",
                     help="frames: only the pipeline's Tracker against its v0 loop, frame by frame in turn "
                          "(steadier on a loaded machine)")
+    ap.add_argument("--check-input", action="store_true",
+                    help="with --interleave frames: Tracker.update checks every frame's arrays, as for a "
+                         "user's own loop (mifkit run passes check_input=False: its files are validated once)")
     args = ap.parse_args(argv)
     if args.clock == "cpu":  # every loop timer (Tracker, the v0 loop, PlainSort) reads time.perf_counter
         time.perf_counter = time.thread_time
@@ -203,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     named = {"pipeline": resolve_pipeline(args.pipeline, registry),
              "baseline": resolve_pipeline(args.baseline, registry)}
     if args.interleave == "frames":
-        return frames_main(named["pipeline"], registry, seq_dirs, options, args.repeats)
+        return frames_main(named["pipeline"], registry, seq_dirs, options, args.repeats, args.check_input)
     keys = (*named, "runner_v0", "plain_sort")
     rows: dict = {}
     runs = {  # one sequence through one loop: (frames, loop seconds)
@@ -242,17 +249,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def frames_main(pipeline, registry, seq_dirs, options, repeats: int) -> int:
+def frames_main(pipeline, registry, seq_dirs, options, repeats: int, check_input: bool) -> int:
     """--interleave frames: per repeat, every sequence through both loops at once; the ratio per pass."""
     ratios = []
     for rep in range(max(1, repeats)):
         frames, tracker, v0 = 0, 0.0, 0.0
         for i, seq_dir in enumerate(seq_dirs):
-            n, t, v = interleaved_seconds(pipeline, registry, seq_dir, options, first=rep + i)
+            n, t, v = interleaved_seconds(pipeline, registry, seq_dir, options, first=rep + i,
+                                          check_input=check_input)
             frames, tracker, v0 = frames + n, tracker + t, v0 + v
         ratios.append(v0 / tracker)
         print(f"pass {rep + 1}: {pipeline.name} Tracker {frames / tracker:.0f} frames/s, v0 loop {frames / v0:.0f} "
-              f"frames/s over {frames} frames, frame-interleaved; ratio {v0 / tracker:.3f}", flush=True)
+              f"frames/s over {frames} frames, frame-interleaved, check_input={check_input}; ratio {v0 / tracker:.3f}",
+              flush=True)
     print(f"ratio {pipeline.name} / {pipeline.name} (v0 loop), frame-interleaved: median of {len(ratios)} "
           f"passes {statistics.median(ratios):.3f} (range {min(ratios):.3f}-{max(ratios):.3f})")
     return 0

@@ -155,7 +155,9 @@ def track_sequence(seq_dir: Path, pipeline: Pipeline, registry: Registry, option
     for f in range(1, seq.length + 1):
         lo, hi = bounds[f - 1], bounds[f]
         image = partial(loader, f) if loader is not None else None
-        update(boxes[lo:hi], scores[lo:hi], image=image, camera_warp=None if cached is None else cached[f - 1])
+        # read_detections and read_camera_motion validated the whole files, with file:line errors
+        update(boxes[lo:hi], scores[lo:hi], image=image, camera_warp=None if cached is None else cached[f - 1],
+               check_input=False)
         if cameras is not None and cached is None:
             cameras.record(tracker.last_camera_warp)
         if progress is not None and f % 50 == 0:

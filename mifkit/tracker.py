@@ -236,21 +236,30 @@ class Tracker:
         return self._frame
 
     def update(self, boxes_xyxy, scores, *, image: ImageInput = None,
-               camera_warp: np.ndarray | None = None) -> Tracks:
+               camera_warp: np.ndarray | None = None, check_input: bool = True) -> Tracks:
         """Track one frame. `boxes_xyxy` (N, 4) and `scores` (N,) are the frame's detections (raw
         scores, any scale); `image` the BGR frame (or a zero-argument callable returning it,
         decoded only if a stage needs it); `camera_warp` the 2x3 previous -> current warp, else
-        the camera stage estimates it from `image`. Returns the confirmed tracks of this frame."""
+        the camera stage estimates it from `image`. Returns the confirmed tracks of this frame.
+
+        `check_input=False` skips the checks of `boxes_xyxy`, `scores` and `camera_warp` (as
+        scipy's `check_finite=False` does), for a caller whose arrays were validated already:
+        float64 (N, 4) x1, y1, x2, y2 with x2 >= x1, y2 >= y1, (N,) scores, a (2, 3) float64
+        warp, all finite. mifkit's file readers check a whole file once, with file:line errors,
+        so `mifkit run` passes False; anything else invalid then gives undefined results."""
         clock = time.perf_counter
         start = clock()  # the whole call is timed, input checks included
         if self._finished:
             raise RuntimeError("finish() was called: call reset() to track a new stream")
-        boxes, raw = _as_boxes(boxes_xyxy, scores)
-        if camera_warp is not None:
-            if type(camera_warp) is not np.ndarray or camera_warp.dtype != np.float64:
-                camera_warp = np.asarray(camera_warp, dtype=np.float64)
-            if camera_warp.shape != (2, 3) or not math.isfinite(np.vdot(camera_warp, camera_warp)):
-                raise ValueError(f"camera_warp: expected a finite (2, 3) matrix, got shape {camera_warp.shape}")
+        if check_input:
+            boxes, raw = _as_boxes(boxes_xyxy, scores)
+            if camera_warp is not None:
+                if type(camera_warp) is not np.ndarray or camera_warp.dtype != np.float64:
+                    camera_warp = np.asarray(camera_warp, dtype=np.float64)
+                if camera_warp.shape != (2, 3) or not math.isfinite(np.vdot(camera_warp, camera_warp)):
+                    raise ValueError(f"camera_warp: expected a finite (2, 3) matrix, got shape {camera_warp.shape}")
+        else:
+            boxes, raw = boxes_xyxy, scores
         timers = self.timings.stage_seconds
         self._frame += 1
         f = self._frame

@@ -25,7 +25,8 @@ def registry():
     return build_registry()
 
 
-def feed(tracker: Tracker, seq_dir: Path, gmc_dir: Path | None = None, with_images: bool = False) -> list[Tracks]:
+def feed(tracker: Tracker, seq_dir: Path, gmc_dir: Path | None = None, with_images: bool = False,
+         check_input: bool = True) -> list[Tracks]:
     """Every frame of a MOTChallenge folder through the public API: arrays in, Tracks out."""
     seq = read_seqinfo(seq_dir)
     table = read_detections(seq_dir / "det" / "det.txt", seq)
@@ -39,7 +40,7 @@ def feed(tracker: Tracker, seq_dir: Path, gmc_dir: Path | None = None, with_imag
         sel = slice(bounds[f - 1], bounds[f])
         image = loader(f) if loader is not None else None
         out.append(tracker.update(table.boxes[sel], table.scores[sel], image=image,
-                                  camera_warp=None if warps is None else warps[f - 1]))
+                                  camera_warp=None if warps is None else warps[f - 1], check_input=check_input))
     return out
 
 
@@ -214,6 +215,23 @@ def test_bad_update_arguments_raise_value_error_naming_them(boxes, scores, messa
     assert tracker.frame_index == 0  # a refused frame is not counted
     with pytest.raises(ValueError, match="frame_size"):
         Tracker("kalman", frame_size=(0, 480), registry=registry)
+
+
+def test_unchecked_input_tracks_valid_input_as_the_checked_path(registry):
+    """`check_input=False` (what `mifkit run` passes for its validated files) skips only the checks:
+    the same Tracks frame by frame and the same finished rows; a bad frame through the checked
+    path still raises on the same tracker."""
+    pipeline = resolve_pipeline(PIPELINES / "mi.yaml", registry)
+    checked, unchecked = tracker_for(pipeline, MINI_SEQ, registry), tracker_for(pipeline, MINI_SEQ, registry)
+    a = feed(checked, MINI_SEQ, MINI_GMC)
+    b = feed(unchecked, MINI_SEQ, MINI_GMC, check_input=False)
+    assert sum(len(t) for t in a) > 100
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.rows(), y.rows())
+        np.testing.assert_array_equal(x.det_index, y.det_index)
+    with pytest.raises(ValueError, match="scores: NaN"):
+        unchecked.update(np.ones((1, 4)), np.array([np.nan]))
+    assert checked.finish().tobytes() == unchecked.finish().tobytes()
 
 
 def test_the_readme_example_runs(tmp_path):
