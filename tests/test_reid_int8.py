@@ -13,7 +13,7 @@ pytest.importorskip("onnxruntime")
 from helpers import ROOT, make_tud_clip, reid_frame_and_boxes  # noqa: E402
 from mifkit.errors import MifkitError  # noqa: E402
 from mifkit.reid.extract import ReidExtractor  # noqa: E402
-from mifkit.reid.packaged import GRAPHS, INPUT_SIZE, packaged_graph_bytes  # noqa: E402
+from mifkit.reid.packaged import GRAPHS, INPUT_SIZE, exporter_description, packaged_graph_bytes  # noqa: E402
 
 WEIGHTS = ROOT / "mifkit" / "weights"
 
@@ -52,17 +52,16 @@ def test_a_graph_that_does_not_match_its_sidecar_or_the_weights_is_refused(tmp_p
 
 
 def test_the_shipped_float32_graph_is_what_the_exporter_makes_of_the_packaged_weights():
-    """The shipped graph replaces an in-memory export: the same bytes where the torch version is the
-    one it was exported with, and the same features as the torch model everywhere."""
-    import torch
-
+    """The shipped graph replaces an in-memory export: the same bytes where the torch and onnx versions
+    are the ones it was exported with (the sidecar records both; a newer onnx serialises the same
+    graph differently), and the same features as the torch model everywhere."""
     from mifkit.reid.extract import export_onnx
     from mifkit.reid.osnet import load_osnet
 
     info = json.loads((WEIGHTS / GRAPHS["float32"][1]).read_text(encoding="utf-8"))
     shipped = ReidExtractor("osnet", backend="onnxruntime", ort_threads=1)
     assert shipped._model is None  # no torch model was loaded for it
-    if info["exporter"].startswith(f"torch {torch.__version__} "):
+    if info["exporter"] == exporter_description():
         assert export_onnx(load_osnet(None), INPUT_SIZE, False) == packaged_graph_bytes("float32")
     frame, boxes = reid_frame_and_boxes()
     by_torch, _ = ReidExtractor("osnet").embed(frame, boxes)

@@ -76,12 +76,18 @@ def uses_packaged_graph(model: str, weights, backend: str, input_size) -> bool:
             and (input_size is None or tuple(int(v) for v in input_size) == INPUT_SIZE))
 
 
-def build_float32(out_dir: Path) -> tuple[Path, Path]:
-    """Export the packaged OSNet to the float32 graph and its sidecar in `out_dir` (atomically each),
-    exactly as the onnxruntime backend exports a model in memory; returns their paths."""
+def exporter_description() -> str:
+    """The exporter a float32 graph built here records: the bytes of an export depend on both the
+    torch and the onnx versions."""
     import onnx
     import torch
 
+    return f"torch {torch.__version__} TorchScript exporter, opset 17, onnx {onnx.__version__}"
+
+
+def build_float32(out_dir: Path) -> tuple[Path, Path]:
+    """Export the packaged OSNet to the float32 graph and its sidecar in `out_dir` (atomically each),
+    exactly as the onnxruntime backend exports a model in memory; returns their paths."""
     from mifkit.io.atomic import atomic_write_bytes, atomic_write_text
     from mifkit.reid.extract import export_onnx
     from mifkit.reid.osnet import load_osnet
@@ -93,7 +99,7 @@ def build_float32(out_dir: Path) -> tuple[Path, Path]:
         "source_weights": PACKAGED_WEIGHTS,
         "source_weights_sha256": packaged_weights_sha256(),
         "input_size": list(INPUT_SIZE),
-        "exporter": f"torch {torch.__version__} TorchScript exporter, opset 17, onnx {onnx.__version__}",
+        "exporter": exporter_description(),
         "command": BUILD_COMMANDS["float32"],
     }
     out_dir.mkdir(parents=True, exist_ok=True)
