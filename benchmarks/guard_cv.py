@@ -3,11 +3,12 @@
 "The windowed stillness test chosen by leave-one-sequence-out" (and, for the earlier grid over
 `still_below` x `max_iou_drop`, "The guard's two settings chosen by leave-one-sequence-out").
 
-    python benchmarks/guard_cv.py --data DIR --out runs/guard_cv [--pipeline mi]
+    python benchmarks/guard_cv.py --data DIR --out runs/guard_cv [--pipeline mi] [--mask both|off|on] [--gauss 5 3]
 
 DIR holds image sequences with gt (MOTChallenge folders). ECC's raw warp does not depend on the guard
-(each frame is aligned from the identity, detections are not masked), nor do the guard's other inputs
-(the previous and current filtered detections). So ECC runs once per sequence at the shipped cell,
+(each frame is aligned from the identity; the boxes `mask_detections` masks are this and the previous
+frame's filtered detections), nor do the guard's other inputs (the same filtered detections). So for
+each ECC setting (mask, blur) ECC runs once per sequence at the shipped guard cell,
 recording every guard call, and every grid cell replays the recorded calls through a guard with its
 own parameters (no image decoded). The replay of the shipped cell is checked byte for byte against
 the recorded real run. For each sequence the cell with the best combined HOTA on the others is
@@ -17,9 +18,17 @@ the cells that meet the issue's goal (never more than 0.5 HOTA below no camera m
 moving clips MOT16-05/10/11/13) on every other sequence. Writes OUT/<pipeline>/<cell>/ and cv.json.
 
 The grid: `still_below` in {0, 0.5, 1, 2} px with the window off, plus `still_below` in {0, 1} x
-N in {5, 15} x `still_window_below` in {1.5, 2, 2.5, 3} px (20 cells), `max_iou_drop` at the shipped
-0.25 throughout (on these sequences it rejected no frame at 0.25 or 0.4). A cell is named
-s<still_below>_w<N>[_b<still_window_below>].
+N in {5, 15} x `still_window_below` in {1.5, 2, 2.5, 3} px (20 guard cells), `max_iou_drop` at the
+shipped 0.25 throughout (on these sequences it rejected no frame at 0.25 or 0.4), crossed with the ECC
+settings that change the raw warp: `mask_detections` (`--mask both|off|on`, default both) and
+`gauss_filt_size` (`--gauss`, default 5, the stage's value; e.g. `--gauss 5 3`). Masking and the blur
+change ECC's raw warp, so the recording ECC pass runs once per ECC setting, and each guard cell replays
+the recording of its own ECC setting (the byte check of the replayed shipped guard cell against the
+real run is done for each). A cell is named s<still_below>_w<N>[_b<still_window_below>]_m<0|1>[_g<blur>]
+(the blur suffix only where it is not 5). Grid order, for ties: ECC settings in the order unmasked then
+masked, blur in the order given, guard cells within each. The shipped cell is s1.0_w0_m0 (blur 5); with
+`--mask on` only, ties go to s1.0_w0_m1. `--mask off` reproduces the previous grid's figures (the
+previous script's cell s1.0_w0 is s1.0_w0_m0 here).
 """
 import argparse
 import itertools
@@ -42,13 +51,27 @@ cli = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 cli.add_argument("--data", required=True, type=Path, help="folder of image sequences with gt")
 cli.add_argument("--out", required=True, type=Path)
 cli.add_argument("--pipeline", default="mi")
+cli.add_argument("--mask", choices=("both", "off", "on"), default="both",
+                 help="camera.params.mask_detections values in the grid (default: both)")
+cli.add_argument("--gauss", type=int, nargs="+", default=[5],
+                 help="camera.params.gauss_filt_size values in the grid (default: 5, the stage's value)")
 args = cli.parse_args()
 DATA = args.data
 DROP = 0.25  # max_iou_drop, the shipped value, in every cell
-# (still_below, still_window, still_window_below); still_window_below is None where the window is off
-CELLS = ([(s, 0, None) for s in (0.0, 0.5, 1.0, 2.0)]
-         + list(itertools.product((0.0, 1.0), (5, 15), (1.5, 2.0, 2.5, 3.0))))
-SHIPPED = (1.0, 0, None)
+# guard settings (still_below, still_window, still_window_below); still_window_below is None where the window is off
+GUARD_CELLS = ([(s, 0, None) for s in (0.0, 0.5, 1.0, 2.0)]
+               + list(itertools.product((0.0, 1.0), (5, 15), (1.5, 2.0, 2.5, 3.0))))
+SHIPPED_GUARD = (1.0, 0, None)
+MASKS = {"both": (False, True), "off": (False,), "on": (True,)}[args.mask]
+if len(set(args.gauss)) != len(args.gauss) or any(g < 1 or g % 2 == 0 for g in args.gauss):
+    cli.error("--gauss: distinct positive odd integers")
+# ECC settings (mask_detections, gauss_filt_size): each changes ECC's raw warp, so each has its own recording
+ECC_SETTINGS = [(mk, g) for mk in MASKS for g in args.gauss]
+# a cell: guard settings + ECC settings
+CELLS = [gc + es for es in ECC_SETTINGS for gc in GUARD_CELLS]
+SHIPPED = (1.0, 0, None, False, 5)
+if SHIPPED not in CELLS:  # e.g. --mask on: ties go to the shipped guard cell at the first ECC setting
+    SHIPPED = SHIPPED_GUARD + ECC_SETTINGS[0]
 PIPE = args.pipeline
 OUT = args.out / PIPE
 
@@ -65,51 +88,65 @@ def run_all(out: Path, overrides: list[str]) -> None:
         current["seq"] = d.name
         current["k"] = -1
         r = track_sequence(d, pipeline, registry, RunOptions(progress=False))
+        # results are written under the seqinfo name: two folders with one name would overwrite each other
+        assert r.name == d.name, f"{d}: seqinfo.ini names it {r.name!r}, not {d.name!r}"
         write_results(safe_output_path(out, r.name, ".txt"), r.rows)
         stats[r.name] = {k: v for k, v in r.stats.items() if "ecc" in k or "camera" in k}
     (out / "stats.json").write_text(json.dumps(stats, indent=1, sort_keys=True))
 
 
 current: dict = {}
-records: dict[str, list] = {}
-rec_path = OUT / "guard_calls.pkl"
+recording: dict[str, list] = {}
 orig_call = cam.WarpGuard.__call__
+orig_estimate = cam.EccCamera.estimate
 
 
 def recording_call(self, A, width, height, prev_boxes, boxes):
-    records.setdefault(current["seq"], []).append(
+    recording.setdefault(current["seq"], []).append(
         (None if A is None else A.copy(), width, height,
          None if prev_boxes is None else prev_boxes.copy(), None if boxes is None else boxes.copy()))
     return orig_call(self, A, width, height, prev_boxes, boxes)
 
 
-def cell_overrides(still, window, below):
+def cell_overrides(still, window, below, mask, gauss):
     out = ["camera.use=ecc", f"camera.params.still_below={still}", f"camera.params.max_iou_drop={DROP}",
-           f"camera.params.still_window={window}"]
+           f"camera.params.still_window={window}", f"camera.params.mask_detections={'true' if mask else 'false'}",
+           f"camera.params.gauss_filt_size={gauss}"]
     return out if below is None else out + [f"camera.params.still_window_below={below}"]
 
 
+def ecc_suffix(mask, gauss) -> str:
+    return f"_m{int(mask)}" + ("" if gauss == 5 else f"_g{gauss}")
+
+
 def cell_name(c) -> str:
-    still, window, below = c
-    return f"s{still}_w{window}" + ("" if below is None else f"_b{below}")
+    still, window, below, mask, gauss = c
+    return f"s{still}_w{window}" + ("" if below is None else f"_b{below}") + ecc_suffix(mask, gauss)
 
 
-if not rec_path.exists():
-    cam.WarpGuard.__call__ = recording_call
-    run_all(OUT / "real_shipped", cell_overrides(*SHIPPED))
-    cam.WarpGuard.__call__ = orig_call
-    rec_path.write_bytes(pickle.dumps(records))
-records = pickle.loads(rec_path.read_bytes())
+# one real ECC run per ECC setting, at the shipped guard cell, recording every guard call
+records: dict[tuple, dict[str, list]] = {}
+for es in ECC_SETTINGS:
+    rec_path = OUT / f"guard_calls{ecc_suffix(*es)}.pkl"
+    if not rec_path.exists():
+        recording.clear()
+        cam.EccCamera.estimate = orig_estimate
+        cam.WarpGuard.__call__ = recording_call
+        run_all(OUT / f"real_shipped{ecc_suffix(*es)}", cell_overrides(*SHIPPED_GUARD, *es))
+        cam.WarpGuard.__call__ = orig_call
+        rec_path.write_bytes(pickle.dumps(recording))
+    records[es] = pickle.loads(rec_path.read_bytes())
 
 
 def replay_estimate(self, frame, detections):
     """The ECC stage's estimate from the recorded guard inputs (no image decoded, no ECC run)."""
     ecc = self.ecc
+    assert (ecc.mask_boxes, ecc.gauss_filt_size) == current["ecc"]  # the recording of this cell's ECC setting
     ecc.calls += 1
     current["k"] += 1
     if current["k"] == 0:
         return cam.identity_warp()
-    A, w, h, prev_boxes, boxes = records[current["seq"]][current["k"] - 1]
+    A, w, h, prev_boxes, boxes = records[current["ecc"]][current["seq"]][current["k"] - 1]
     assert np.array_equal(boxes, np.asarray(detections.boxes, dtype=np.float64).reshape(-1, 4))
     if A is None:
         ecc.failures += 1
@@ -120,16 +157,19 @@ cam.EccCamera.estimate = replay_estimate
 for c in CELLS:
     d = OUT / cell_name(c)
     if not (d / "stats.json").exists():
+        current["ecc"] = c[3:]
         run_all(d, cell_overrides(*c))
 if not (OUT / "nocam" / "stats.json").exists():
     run_all(OUT / "nocam", ["camera.use=none"])
 
-# byte check of the replay against the real run
-for n in names:
-    a = (OUT / "real_shipped" / f"{n}.txt").read_bytes()
-    b = (OUT / cell_name(SHIPPED) / f"{n}.txt").read_bytes()
-    assert a == b, f"replay differs from the real run on {n}"
-print("replay of the shipped cell byte-identical to the real ECC run on all", len(names), "sequences")
+# byte check of the replay against the real run, for each ECC setting
+for es in ECC_SETTINGS:
+    for n in names:
+        a = (OUT / f"real_shipped{ecc_suffix(*es)}" / f"{n}.txt").read_bytes()
+        b = (OUT / cell_name(SHIPPED_GUARD + es) / f"{n}.txt").read_bytes()
+        assert a == b, f"replay differs from the real run on {n} ({cell_name(SHIPPED_GUARD + es)})"
+    print(f"replay of {cell_name(SHIPPED_GUARD + es)} byte-identical to the real ECC run on all", len(names),
+          "sequences")
 
 cells = CELLS
 raw = {c: evaluate_raw(OUT / cell_name(c), DATA) for c in cells}
