@@ -71,12 +71,22 @@ def test_hog_descriptor_and_scores_match_opencv():
 
 
 def test_hog_finds_the_people_opencv_finds():
-    out = HogDetector(HogParams(), SEQ).detect(frame(1))
+    out = HogDetector(HogParams(box="window"), SEQ).detect(frame(1))
     # cv2.HOGDescriptor.detectMultiScale (same settings, groupThreshold 2) on frame 1, as x1, y1, x2, y2
     opencv = np.array([[263, 267, 332, 404], [178, 187, 271, 373], [21, 127, 191, 467]], dtype=float)
     for box in opencv:
         assert np.abs(out.boxes - box).max(axis=1).min() <= 4.0, out.boxes
     assert len(out) <= 5 and out.scores.dtype == np.float64 and out.scores.max() == pytest.approx(1.112, abs=0.01)
+    # the default: each window inset by the training margin, 16 px of 64 x 128 on every side
+    person = HogDetector(HogParams(), SEQ).detect(frame(1))
+    np.testing.assert_array_equal(person.scores, out.scores)
+    w, h = out.boxes[:, 2] - out.boxes[:, 0], out.boxes[:, 3] - out.boxes[:, 1]
+    inset = np.column_stack([w / 4, h / 8, -w / 4, -h / 8])
+    unclipped = (out.boxes[:, 0] > 0) & (out.boxes[:, 1] > 0) & (out.boxes[:, 2] < 640) & (out.boxes[:, 3] < 480)
+    assert unclipped.any()
+    np.testing.assert_allclose(person.boxes[unclipped], (out.boxes + inset)[unclipped])
+    ratio = (person.boxes[:, 2] - person.boxes[:, 0]) / (person.boxes[:, 3] - person.boxes[:, 1])
+    assert np.allclose(ratio[unclipped], 1 / 3, atol=2e-3)  # 32 x 96 (per-axis resize rounding aside), not 1 / 2
     fast = HogDetector(HogParams(downscale=1.5, scale=1.1), SEQ)
     small = fast.detect(frame(2))
     assert len(small) >= 1 and fast.stats()["hog_windows"] > 0

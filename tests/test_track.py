@@ -87,6 +87,16 @@ def test_track_with_hog_out_of_the_box(cli, tmp_path):
     rows = np.loadtxt(out / f"{name}.txt", delimiter=",", ndmin=2)
     assert len(rows) > 5 and rows[:, 0].max() <= 12
     assert scored(cli, out, seq_dir, name) >= 0.0
+    # the boxes are people's boxes, not HOG's windows (twice as wide, which matched no one here):
+    # nearly every tracked box overlaps a gt box of its frame by IoU >= 0.5
+    from mifkit.geometry import iou_matrix
+
+    gt = np.loadtxt(seq_dir / "gt" / "gt.txt", delimiter=",", ndmin=2)
+    gt_boxes = np.column_stack([gt[:, 2:4], gt[:, 2:4] + gt[:, 4:6]])
+    out_boxes = np.column_stack([rows[:, 2:4], rows[:, 2:4] + rows[:, 4:6]])
+    hits = [iou_matrix(out_boxes[rows[:, 0] == f], gt_boxes[gt[:, 0] == f]).max(axis=1) >= 0.5
+            for f in np.unique(rows[:, 0])]
+    assert np.concatenate(hits).mean() >= 0.8
 
 
 def test_track_with_an_onnx_model_exported_here(cli, tmp_path):

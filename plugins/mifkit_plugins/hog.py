@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -24,6 +25,10 @@ from mifkit.params import param
 from mifkit.stages import Detections, DetectorStage, Frame, SequenceInfo
 
 WIN_W, WIN_H = 64, 128
+# Dalal & Triggs (2005): the 64x128 training windows hold the person with about 16 pixels of margin
+# on all four sides, so the person's box is the window inset by 16/64 of its width and 16/128 of its
+# height on each side (32x96 of 64x128, the aspect of MOTChallenge's pedestrian boxes)
+MARGIN_X, MARGIN_Y = 16 / WIN_W, 16 / WIN_H
 CELL = 8  # cell size and block stride
 BLOCKS_X, BLOCKS_Y = WIN_W // CELL - 1, WIN_H // CELL - 1  # 7 x 15 blocks per window
 BINS = 9
@@ -166,6 +171,10 @@ class HogParams:
     upscale: float = param(1.0, "enlarge the image by this factor first, to find people under 128 pixels "
                                 "tall (slower)", ge=1.0)
     max_levels: int = param(64, "at most this many pyramid levels", ge=1)
+    box: Literal["person", "window"] = param(
+        "person", "person: the detection window inset by its training margin (16 px of 64x128 on each side), "
+                  "the person's own box as trackers and ground truth draw it; window: the whole 64x128 "
+                  "window, as OpenCV's detectMultiScale returns it (twice the person's width)")
 
 
 class HogDetector(DetectorStage[HogParams]):
@@ -210,6 +219,9 @@ class HogDetector(DetectorStage[HogParams]):
             return Detections(np.zeros((0, 4)), np.zeros(0))
         all_boxes, all_scores = np.concatenate(boxes), np.concatenate(scores)
         out_boxes, out_scores = group_boxes(all_boxes, all_scores, self.params.group_threshold)
+        if self.params.box == "person":  # after grouping, so the windows group exactly as OpenCV's
+            inset = (out_boxes[:, 2:] - out_boxes[:, :2]) * np.array([MARGIN_X, MARGIN_Y])
+            out_boxes = np.concatenate([out_boxes[:, :2] + inset, out_boxes[:, 2:] - inset], axis=1)
         np.clip(out_boxes[:, 0::2], 0.0, float(width), out=out_boxes[:, 0::2])
         np.clip(out_boxes[:, 1::2], 0.0, float(height), out=out_boxes[:, 1::2])
         return Detections(out_boxes.astype(np.float64), out_scores.astype(np.float64))
