@@ -1,5 +1,6 @@
 """Leave-one-sequence-out choice of the ECC `WarpGuard`'s stillness settings: the per-frame deadband
-`still_below` and the windowed stillness test (`still_window` N, `still_window_below` px); docs/results.md,
+`still_below`, the windowed stillness test (`still_window` N, `still_window_below` px) and the stillness
+test by evidence (`still_gain_below`, the relative correlation gain over the identity); docs/results.md,
 "The windowed stillness test chosen by leave-one-sequence-out" (and, for the earlier grid over
 `still_below` x `max_iou_drop`, "The guard's two settings chosen by leave-one-sequence-out").
 
@@ -18,17 +19,23 @@ the cells that meet the issue's goal (never more than 0.5 HOTA below no camera m
 moving clips MOT16-05/10/11/13) on every other sequence. Writes OUT/<pipeline>/<cell>/ and cv.json.
 
 The grid: `still_below` in {0, 0.5, 1, 2} px with the window off, plus `still_below` in {0, 1} x
-N in {5, 15} x `still_window_below` in {1.5, 2, 2.5, 3} px (20 guard cells), `max_iou_drop` at the
+N in {5, 15} x `still_window_below` in {1.5, 2, 2.5, 3} px, plus `still_below` in {0, 1} x
+`still_gain_below` in {0.1, 0.15, 0.2, 0.3} with the window off (28 guard cells), `max_iou_drop` at the
 shipped 0.25 throughout (on these sequences it rejected no frame at 0.25 or 0.4), crossed with the ECC
 settings that change the raw warp: `mask_detections` (`--mask both|off|on`, default both) and
 `gauss_filt_size` (`--gauss`, default 5, the stage's value; e.g. `--gauss 5 3`). Masking and the blur
 change ECC's raw warp, so the recording ECC pass runs once per ECC setting, and each guard cell replays
 the recording of its own ECC setting (the byte check of the replayed shipped guard cell against the
-real run is done for each). A cell is named s<still_below>_w<N>[_b<still_window_below>]_m<0|1>[_g<blur>]
-(the blur suffix only where it is not 5). Grid order, for ties: ECC settings in the order unmasked then
-masked, blur in the order given, guard cells within each. The shipped cell is s1.0_w0_m0 (blur 5); with
-`--mask on` only, ties go to s1.0_w0_m1. `--mask off` reproduces the previous grid's figures (the
-previous script's cell s1.0_w0 is s1.0_w0_m0 here).
+real run is done for each). The recording pass also computes, for every guard call, the warp's relative
+correlation gain over the identity (`EccCameraMotion._gain`, forced on; with `still_gain_below` 0 the guard
+ignores it, so the recorded run is still the shipped cell), so the gain cells replay without images too.
+A cell is named s<still_below>_w<N>[_b<still_window_below>][_q<still_gain_below>]_m<0|1>[_g<blur>]
+(the gain suffix only where the test is on, the blur suffix only where it is not 5). Grid order, for ties:
+ECC settings in the order unmasked then masked, blur in the order given, guard cells within each. The
+shipped cell is s1.0_w0_m0 (blur 5); with `--mask on` only, ties go to s1.0_w0_m1. `--mask off`
+reproduces the previous grid's figures (the previous script's cell s1.0_w0 is s1.0_w0_m0 here). cv.json
+also holds, per sequence, the recorded gains' percentiles and how many converged frames each gain
+threshold puts below it (`gain`), and every cell's `camera.ecc_still` counts (`ecc_still`).
 """
 import argparse
 import itertools
@@ -58,10 +65,13 @@ cli.add_argument("--gauss", type=int, nargs="+", default=[5],
 args = cli.parse_args()
 DATA = args.data
 DROP = 0.25  # max_iou_drop, the shipped value, in every cell
-# guard settings (still_below, still_window, still_window_below); still_window_below is None where the window is off
-GUARD_CELLS = ([(s, 0, None) for s in (0.0, 0.5, 1.0, 2.0)]
-               + list(itertools.product((0.0, 1.0), (5, 15), (1.5, 2.0, 2.5, 3.0))))
-SHIPPED_GUARD = (1.0, 0, None)
+# guard settings (still_below, still_window, still_window_below, still_gain_below); still_window_below is None
+# where the window is off, still_gain_below 0 where the gain test is off
+GAINS = (0.1, 0.15, 0.2, 0.3)
+GUARD_CELLS = ([(s, 0, None, 0.0) for s in (0.0, 0.5, 1.0, 2.0)]
+               + [(s, n, b, 0.0) for s, n, b in itertools.product((0.0, 1.0), (5, 15), (1.5, 2.0, 2.5, 3.0))]
+               + [(s, 0, None, q) for s in (0.0, 1.0) for q in GAINS])
+SHIPPED_GUARD = (1.0, 0, None, 0.0)
 MASKS = {"both": (False, True), "off": (False,), "on": (True,)}[args.mask]
 if len(set(args.gauss)) != len(args.gauss) or any(g < 1 or g % 2 == 0 for g in args.gauss):
     cli.error("--gauss: distinct positive odd integers")
@@ -69,7 +79,7 @@ if len(set(args.gauss)) != len(args.gauss) or any(g < 1 or g % 2 == 0 for g in a
 ECC_SETTINGS = [(mk, g) for mk in MASKS for g in args.gauss]
 # a cell: guard settings + ECC settings
 CELLS = [gc + es for es in ECC_SETTINGS for gc in GUARD_CELLS]
-SHIPPED = (1.0, 0, None, False, 5)
+SHIPPED = (1.0, 0, None, 0.0, False, 5)
 if SHIPPED not in CELLS:  # e.g. --mask on: ties go to the shipped guard cell at the first ECC setting
     SHIPPED = SHIPPED_GUARD + ECC_SETTINGS[0]
 PIPE = args.pipeline
@@ -99,19 +109,22 @@ current: dict = {}
 recording: dict[str, list] = {}
 orig_call = cam.WarpGuard.__call__
 orig_estimate = cam.EccCamera.estimate
+orig_wants_gain = cam.EccCameraMotion._wants_gain
 
 
-def recording_call(self, A, width, height, prev_boxes, boxes):
+def recording_call(self, A, width, height, prev_boxes, boxes, gain=None):
     recording.setdefault(current["seq"], []).append(
         (None if A is None else A.copy(), width, height,
-         None if prev_boxes is None else prev_boxes.copy(), None if boxes is None else boxes.copy()))
-    return orig_call(self, A, width, height, prev_boxes, boxes)
+         None if prev_boxes is None else prev_boxes.copy(), None if boxes is None else boxes.copy(), gain))
+    return orig_call(self, A, width, height, prev_boxes, boxes, gain=gain)
 
 
-def cell_overrides(still, window, below, mask, gauss):
+def cell_overrides(still, window, below, gain, mask, gauss):
     out = ["camera.use=ecc", f"camera.params.still_below={still}", f"camera.params.max_iou_drop={DROP}",
            f"camera.params.still_window={window}", f"camera.params.mask_detections={'true' if mask else 'false'}",
            f"camera.params.gauss_filt_size={gauss}"]
+    if gain > 0:
+        out.append(f"camera.params.still_gain_below={gain}")
     return out if below is None else out + [f"camera.params.still_window_below={below}"]
 
 
@@ -120,8 +133,9 @@ def ecc_suffix(mask, gauss) -> str:
 
 
 def cell_name(c) -> str:
-    still, window, below, mask, gauss = c
-    return f"s{still}_w{window}" + ("" if below is None else f"_b{below}") + ecc_suffix(mask, gauss)
+    still, window, below, gain, mask, gauss = c
+    return (f"s{still}_w{window}" + ("" if below is None else f"_b{below}") + (f"_q{gain}" if gain > 0 else "")
+            + ecc_suffix(mask, gauss))
 
 
 # one real ECC run per ECC setting, at the shipped guard cell, recording every guard call
@@ -132,10 +146,14 @@ for es in ECC_SETTINGS:
         recording.clear()
         cam.EccCamera.estimate = orig_estimate
         cam.WarpGuard.__call__ = recording_call
+        cam.EccCameraMotion._wants_gain = lambda self: True  # record the gain; the shipped cell ignores it
         run_all(OUT / f"real_shipped{ecc_suffix(*es)}", cell_overrides(*SHIPPED_GUARD, *es))
         cam.WarpGuard.__call__ = orig_call
+        cam.EccCameraMotion._wants_gain = orig_wants_gain
         rec_path.write_bytes(pickle.dumps(recording))
     records[es] = pickle.loads(rec_path.read_bytes())
+    assert all(len(call) == 6 for calls in records[es].values() for call in calls), \
+        f"{rec_path}: recorded without the gain (an older guard_cv); delete it to record again"
 
 
 def replay_estimate(self, frame, detections):
@@ -146,18 +164,18 @@ def replay_estimate(self, frame, detections):
     current["k"] += 1
     if current["k"] == 0:
         return cam.identity_warp()
-    A, w, h, prev_boxes, boxes = records[current["ecc"]][current["seq"]][current["k"] - 1]
+    A, w, h, prev_boxes, boxes, gain = records[current["ecc"]][current["seq"]][current["k"] - 1]
     assert np.array_equal(boxes, np.asarray(detections.boxes, dtype=np.float64).reshape(-1, 4))
     if A is None:
         ecc.failures += 1
-    return ecc.guard(None if A is None else A.copy(), w, h, prev_boxes, boxes)
+    return ecc.guard(None if A is None else A.copy(), w, h, prev_boxes, boxes, gain=gain)
 
 
 cam.EccCamera.estimate = replay_estimate
 for c in CELLS:
     d = OUT / cell_name(c)
     if not (d / "stats.json").exists():
-        current["ecc"] = c[3:]
+        current["ecc"] = c[4:]
         run_all(d, cell_overrides(*c))
 if not (OUT / "nocam" / "stats.json").exists():
     run_all(OUT / "nocam", ["camera.use=none"])
@@ -218,6 +236,20 @@ res: dict = {"grid_all": {cell_name(c): [m(raw[c], names, k) for k in KEYS] for 
              "nocam_all": [m(raw_none, names, k) for k in KEYS],
              "per_seq_hota": {cell_name(c): per_seq[c] for c in cells},
              "meets_goal_on_all": [cell_name(c) for c in cells if meets_goal(c, names)]}
+
+
+def gain_summary(calls) -> dict:
+    """Percentiles 10/50/90 of the recorded gains (converged frames) and the frames each threshold zeroes."""
+    g = np.array([call[5] for call in calls if call[5] is not None], dtype=np.float64)
+    out = {"frames": len(calls), "with_gain": int(g.size),
+           "p10_50_90": [float(np.percentile(g, q)) for q in (10, 50, 90)] if g.size else []}
+    out["below"] = {str(q): int(np.count_nonzero(g < q)) for q in GAINS}
+    return out
+
+
+res["gain"] = {ecc_suffix(*es): {n: gain_summary(records[es][n]) for n in names} for es in ECC_SETTINGS}
+res["ecc_still"] = {cell_name(c): {n: json.loads((OUT / cell_name(c) / "stats.json").read_text())[n]
+                                   .get("camera.ecc_still") for n in names} for c in cells}
 for rule in ("best", "goal"):
     rows = loso(rule)
     picked_raw = {r["sequence"]: raw[r["pick"]][r["sequence"]] for r in rows}

@@ -32,6 +32,9 @@ _WARP_MODES = {
 }
 # OpenCV >= 4.12 can mask the template too; older versions only mask the input image.
 _HAVE_TEMPLATE_MASK = hasattr(cv2, "findTransformECCWithMask")
+# an identity correlation this close to 1 leaves nothing for a warp to explain: the gain over it is taken as 0
+# (ECC's own correlation is measured over a slightly different region, the warp's, a difference of ~1e-4)
+_IDENTITY_EXPLAINS = 1e-3
 
 
 def identity_warp() -> np.ndarray:
@@ -108,6 +111,20 @@ class EccCameraMotion:
     `guard` (a `WarpGuard`, optional) also rejects warps that converged but are not a pedestrian camera's
     frame-to-frame motion, or that the detections contradict; a rejected or failed frame then returns the
     guard's fallback (the identity, or the last trusted warp) instead of the identity.
+
+    When the guard's stillness test by evidence is on (``guard.still_gain_below > 0``), each converged frame
+    also gets `last_gain`, the relative correlation gain of the warp over the identity,
+    ``(cc1 - cc0) / (1 - cc0)``: cc1 is the correlation ECC returns for its warp, cc0 that of the identity,
+    ``cv2.computeECC`` of the two working images blurred exactly as ECC blurs them (float32,
+    ``GaussianBlur`` with a `gauss_filt_size` square kernel, sigma from the size), over the pixels both of
+    ECC's masks keep, each eroded as ECC erodes it (blurred the same way, kept where >= 0.95); unmasked, the
+    whole image (the identity's valid region). When cc0 is within 1e-3 of 1 the identity already explains
+    the pair and the gain is 0 (ECC's cc1 is taken over the warp's valid region, which differs by a few
+    border pixels; that difference must not be divided by a vanishing 1 - cc0). The gain is passed to the
+    guard. It costs two blurs and one ``computeECC`` on
+    the working image per frame, and nothing when the test is off (`last_gain` stays None). A static camera's
+    background already aligns under the identity, so a warp dragged by walking people gains little; a real
+    camera motion gains over the whole image.
     """
 
     def __init__(self, downscale: float | None = None, warp_mode: str = "euclidean", max_iter: int = 100,
@@ -132,6 +149,7 @@ class EccCameraMotion:
         self.calls = 0
         self.failures = 0
         self.last_correlation: float | None = None
+        self.last_gain: float | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -213,6 +231,7 @@ class EccCameraMotion:
         """
         self.calls += 1
         self.last_correlation = None
+        self.last_gain = None
         small = self._prepare(frame_bgr)
         mask = self._mask(boxes)
         prev, prev_mask, prev_boxes = self._prev, self._prev_mask, self._prev_boxes
@@ -225,7 +244,33 @@ class EccCameraMotion:
             return identity_warp() if A is None else A
         assert self._full_shape is not None
         h, w = self._full_shape
-        return self.guard(A, w, h, prev_boxes, self._prev_boxes)
+        return self.guard(A, w, h, prev_boxes, self._prev_boxes, gain=self.last_gain)
+
+    def _wants_gain(self) -> bool:
+        """Whether `_align` computes the correlation gain over the identity (only when the guard tests it)."""
+        return self.guard is not None and self.guard.still_gain_below > 0
+
+    def _gain(self, prev: np.ndarray, prev_mask, small: np.ndarray, mask, cc: float) -> float | None:
+        """The relative correlation gain of ECC's warp (correlation `cc`) over the identity; None if undefined."""
+        k = (self.gauss_filt_size, self.gauss_filt_size)
+        p = cv2.GaussianBlur(prev.astype(np.float32), k, 0)
+        c = cv2.GaussianBlur(small.astype(np.float32), k, 0)
+        both: Any = None
+        for m in (prev_mask, mask):
+            if m is not None:
+                # as ECC erodes a mask: blurred like the images, kept where the blurred mask is >= 0.95, so that
+                # the blur does not carry masked-out people into the pixels kept
+                kept = cv2.GaussianBlur((m > 0).astype(np.float32), k, 0) >= 0.95
+                both = kept if both is None else both & kept
+        try:
+            cc0 = float(cv2.computeECC(p, c, None if both is None else both.astype(np.uint8)))
+        except cv2.error:
+            return None
+        if not math.isfinite(cc0):
+            return None
+        if cc0 >= 1.0 - _IDENTITY_EXPLAINS:  # the identity already explains the pair: nothing left to gain
+            return 0.0
+        return (cc - cc0) / (1.0 - cc0)
 
     def _align(self, prev: np.ndarray, prev_mask, small: np.ndarray, mask) -> np.ndarray | None:
         """ECC from the previous working image to this one, in full-resolution pixels; None on failure."""
@@ -250,6 +295,8 @@ class EccCameraMotion:
         if not np.isfinite(W).all() or not math.isfinite(cc) or cc < self.min_correlation:
             self.failures += 1
             return None
+        if self._wants_gain():
+            self.last_gain = self._gain(prev, prev_mask, small, mask, float(cc))
         return self._to_full(W)
 
 
@@ -317,18 +364,28 @@ class WarpGuard:
     drag by 1-2 px, with single frames above the per-frame deadband, stays still; a slow steady pan,
     whose every frame moves the corners, passes. Rejected and failed frames do not enter the window.
     0 (the default) turns the test off.
+
+    The stillness test by evidence (`still_gain_below` > 0) returns a trusted warp as the identity when its
+    relative correlation gain over the identity, ``gain = (cc1 - cc0) / (1 - cc0)`` (given by the caller,
+    `EccCameraMotion`), is below `still_gain_below` (counted in `still` too). A static camera's background
+    already aligns under the identity, so a warp dragged by walking people improves the correlation only on
+    the few people (gain 0.01-0.15 on the static shared sequences); a real camera motion improves it over
+    the whole image (median 0.35-0.83 on the moving clips). It does not look at the warp's size. A call
+    without a gain (None: unknown) is not tested. 0 (the default) turns the test off.
     """
 
     def __init__(self, max_scale_change: float = 0.05, max_anisotropy: float = 0.05, max_rotation: float = 3.0,
                  max_translation: float = 0.1, max_iou_drop: float = 0.25, min_boxes: int = 3,
                  fallback: str = "identity", max_repeat: int = 5, still_below: float = 0.0,
-                 still_window: int = 0, still_window_below: float = 2.0) -> None:
+                 still_window: int = 0, still_window_below: float = 2.0, still_gain_below: float = 0.0) -> None:
         if fallback not in ("identity", "previous"):
             raise ValueError(f"fallback must be 'identity' or 'previous', got {fallback!r}")
         if isinstance(still_window, bool) or int(still_window) != still_window or still_window < 0:
             raise ValueError(f"still_window must be a non-negative integer, got {still_window!r}")
         if not still_window_below >= 0:
             raise ValueError(f"still_window_below must be >= 0, got {still_window_below!r}")
+        if not 0 <= still_gain_below < 1:
+            raise ValueError(f"still_gain_below must be >= 0 and < 1, got {still_gain_below!r}")
         self.max_scale_change = float(max_scale_change)
         self.max_anisotropy = float(max_anisotropy)
         self.max_rotation = float(max_rotation)
@@ -340,6 +397,7 @@ class WarpGuard:
         self.still_below = float(still_below)
         self.still_window = int(still_window)
         self.still_window_below = float(still_window_below)
+        self.still_gain_below = float(still_gain_below)
         self.still = 0
         self.failed = 0  # frames ECC itself failed on (counted by the estimator as failures too)
         self.implausible = 0
@@ -379,7 +437,7 @@ class WarpGuard:
         return moved >= still - self.max_iou_drop
 
     def __call__(self, A: np.ndarray | None, width: int, height: int, prev_boxes: np.ndarray | None,
-                 boxes: np.ndarray | None) -> np.ndarray:
+                 boxes: np.ndarray | None, gain: float | None = None) -> np.ndarray:
         if A is None:
             self.failed += 1
         elif not self.plausible(A, width, height):
@@ -390,13 +448,17 @@ class WarpGuard:
             A = None
         if A is not None:
             self._last, self._repeats = A, 0
+            still = False
             if self.still_below > 0 or self.still_window > 0:
                 motion = corner_motion(A, width, height)
                 # the window is updated on every trusted frame, whatever the per-frame deadband says
                 in_window = self.window_still(motion)
-                if motion < self.still_below or in_window:
-                    self.still += 1
-                    return identity_warp()
+                still = motion < self.still_below or in_window
+            if self.still_gain_below > 0 and gain is not None and gain < self.still_gain_below:
+                still = True
+            if still:
+                self.still += 1
+                return identity_warp()
             return A
         self.fallbacks += 1
         if self.fallback == "previous" and self._last is not None and self._repeats < self.max_repeat:
@@ -450,6 +512,11 @@ class EccParams:
                                  "is below still_window_below; 0: off", ge=0)
     still_window_below: float = param(2.0, "the windowed stillness test's bound on the median corner motion "
                                            "(px)", ge=0.0)
+    still_gain_below: float = param(0.0, "stillness test by evidence: a trusted warp whose relative correlation "
+                                         "gain over the identity, (cc1 - cc0) / (1 - cc0) on ECC's blurred "
+                                         "working images, is below this is taken as the identity (a static "
+                                         "camera's background already aligns; walking people drag the warp "
+                                         "but gain little); 0: off", ge=0.0, lt=1.0)
     fallback: Literal["identity", "previous"] = param(
         "identity", "warp of a frame whose estimate is not trusted: the identity (still camera) or the last "
                     "trusted warp (for at most 5 frames in a row)")
@@ -481,7 +548,8 @@ class EccCamera(CameraStage[EccParams]):
                                                    max_iou_drop=params.max_iou_drop, fallback=params.fallback,
                                                    still_below=params.still_below,
                                                    still_window=params.still_window,
-                                                   still_window_below=params.still_window_below))
+                                                   still_window_below=params.still_window_below,
+                                                   still_gain_below=params.still_gain_below))
 
     def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
         return self.ecc.estimate(frame.image(), detections.boxes)
