@@ -61,40 +61,67 @@ def block_weights() -> np.ndarray:
     return w.reshape(2, CELL, 2, CELL, 4).transpose(0, 2, 1, 3, 4).copy()
 
 
-def pixel_histograms(image: np.ndarray) -> np.ndarray:
-    """(H, W, 9) per-pixel gradient magnitude split between its two nearest orientation bins.
+def _strongest_channel(mags: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) magnitude and angle of the channel with the largest magnitude per pixel, the first
+    channel winning ties (as argmax would); strict `>` masks on split, contiguous channels and
+    in-place updates, because argmax + take_along_axis over the interleaved channel axis and fresh
+    arrays for every step cost several times more."""
+    m, a = cv2.split(mags), cv2.split(angles)
+    mag, angle = m[0], a[0]
+    better = np.empty(mag.shape, dtype=bool)
+    for c in range(1, len(m)):
+        np.greater(m[c], mag, out=better)
+        np.copyto(angle, a[c], where=better)
+        np.maximum(mag, m[c], out=mag)  # equal magnitudes are equal values, so ties need no mask
+    return mag, angle
+
+
+def tile_histograms(image: np.ndarray) -> np.ndarray:
+    """(64, ny * nx * 9) per-pixel gradient magnitude split between its two nearest orientation
+    bins, one row per pixel position inside its 8x8 tile and one column per tile and bin: the layout
+    of the cell-weighting GEMM in `block_descriptors`, built directly so the 9-bin histogram is never
+    transposed (only the magnitude and angle planes are, 2 values per pixel instead of 9).
 
     Gradients with [-1, 0, 1] on the square root of each channel (mirrored borders), the channel
     with the largest magnitude per pixel, orientation unsigned over 0..180 degrees."""
     img = cv2.LUT(image, _SQRT_LUT)
-    if img.ndim == 2:
-        img = img[:, :, None]
-    h, w, ch = img.shape
-    dx = cv2.filter2D(img, cv2.CV_32F, _DIFF_X, borderType=cv2.BORDER_REFLECT_101).reshape(h, w, ch)
-    dy = cv2.filter2D(img, cv2.CV_32F, _DIFF_Y, borderType=cv2.BORDER_REFLECT_101).reshape(h, w, ch)
+    h, w = img.shape[:2]
+    ch = 1 if img.ndim == 2 else img.shape[2]
+    dx = cv2.filter2D(img, cv2.CV_32F, _DIFF_X, borderType=cv2.BORDER_REFLECT_101)
+    dy = cv2.filter2D(img, cv2.CV_32F, _DIFF_Y, borderType=cv2.BORDER_REFLECT_101)
     mags, angles = cv2.cartToPolar(dx.reshape(h, w * ch), dy.reshape(h, w * ch))
-    mags, angles = mags.reshape(h, w, ch), angles.reshape(h, w, ch)
-    best = np.argmax(mags, axis=2)[:, :, None]  # first channel wins ties
-    mag = np.take_along_axis(mags, best, axis=2)[:, :, 0]
-    angle = np.take_along_axis(angles, best, axis=2)[:, :, 0] * np.float32(BINS / np.pi) - np.float32(0.5)
+    mag, angle = _strongest_channel(mags.reshape(h, w, ch), angles.reshape(h, w, ch))
+    ny, nx = h // CELL, w // CELL
+
+    def tiled(plane: np.ndarray) -> np.ndarray:  # (H, W) -> (8, 8, ny, nx) flattened
+        return plane[:ny * CELL, :nx * CELL].reshape(ny, CELL, nx, CELL).transpose(1, 3, 0, 2).reshape(-1)
+
+    mag, angle = tiled(mag), tiled(angle)
+    angle *= np.float32(BINS / np.pi)
+    angle -= np.float32(0.5)
     low = np.floor(angle)
     frac = angle - low
-    low = np.mod(low.astype(np.int64), BINS)
-    high = np.mod(low + 1, BINS)
-    out = np.zeros((h * w, BINS), dtype=np.float32)
-    flat = np.arange(h * w)
-    out[flat, low.ravel()] = (mag * (1.0 - frac)).ravel()
-    out[flat, high.ravel()] += (mag * frac).ravel()
-    return out.reshape(h, w, BINS)
+    # bin of the lower neighbour, wrapped into 0..8 (floor is -1..17); int32 `remainder` of a value
+    # made non-negative is several times cheaper than np.mod on int64
+    bins = low.astype(np.int32)
+    bins += BINS
+    np.remainder(bins, BINS, out=bins)
+    lower = np.arange(0, mag.size * BINS, BINS, dtype=np.intp)
+    lower += bins
+    upper = lower + 1  # the next bin, wrapping 8 -> 0 within the pixel's own 9
+    upper[bins == BINS - 1] -= BINS
+    # each pixel's two bins differ, so both are plain assignments into one flat view
+    out = np.zeros(mag.size * BINS, dtype=np.float32)
+    out[lower] = mag * (1.0 - frac)
+    out[upper] = mag * frac
+    return out.reshape(CELL * CELL, ny * nx * BINS)
 
 
 def block_descriptors(image: np.ndarray) -> np.ndarray:
     """(BY, BX, 36) L2-Hys normalised block histograms on the 8-pixel grid of `image`."""
-    hist = pixel_histograms(image)
-    ny, nx = image.shape[0] // CELL, image.shape[1] // CELL
     # (64 pixels, ny * nx * 9): one column per tile and bin, so each quadrant's cell weights are one GEMM
-    tiles = hist[:ny * CELL, :nx * CELL].reshape(ny, CELL, nx, CELL, BINS).transpose(1, 3, 0, 2, 4)
-    tiles = tiles.reshape(CELL * CELL, ny * nx * BINS)
+    tiles = tile_histograms(image)
+    ny, nx = image.shape[0] // CELL, image.shape[1] // CELL
     weights = block_weights().reshape(4, CELL * CELL, 4).transpose(0, 2, 1).reshape(16, CELL * CELL)
     cells = (weights.astype(np.float32) @ tiles).reshape(2, 2, 4, ny, nx, BINS)  # (qy, qx, cell, y, x, bin)
     by, bx = ny - 1, nx - 1
