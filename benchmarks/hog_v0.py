@@ -4,7 +4,8 @@ the baseline that `hog_speed.py` times the current one against, in the same proc
 Kept here, frozen, only as a speed and correctness reference: argmax + take_along_axis for the
 channel choice, int64 np.mod for the bins, two fancy-index scatters into a (pixels, 9) histogram,
 then a transposing copy of that histogram into the (64 pixels, tiles x bins) layout of the cell
-GEMM. The model (SVM, block weights) and constants are the current module's, which did not change.
+GEMM. What follows the tile histograms (cell GEMM, block normalisation, SVM sums), the model and
+the constants are the current module's, which 6b23dac did not change.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from mifkit_plugins.hog import _DIFF_X, _DIFF_Y, _SQRT_LUT, BINS, BLOCKS_X, BLOCKS_Y, CELL, block_weights, people_svm
+from mifkit_plugins.hog import _DIFF_X, _DIFF_Y, _SQRT_LUT, BINS, CELL, blocks_from_tiles, scores_from_blocks
 
 
 def pixel_histograms(image: np.ndarray) -> np.ndarray:
@@ -39,37 +40,10 @@ def pixel_histograms(image: np.ndarray) -> np.ndarray:
     return out.reshape(h, w, BINS)
 
 
-def block_descriptors(image: np.ndarray) -> np.ndarray:
-    """(BY, BX, 36) L2-Hys normalised block histograms on the 8-pixel grid of `image`."""
+def window_scores(image: np.ndarray) -> np.ndarray:
+    """(WY, WX) SVM window scores through the old histogram and its transposing copy; the block
+    normalisation and the SVM sums are the current module's, which did not change."""
     hist = pixel_histograms(image)
     ny, nx = image.shape[0] // CELL, image.shape[1] // CELL
     tiles = hist[:ny * CELL, :nx * CELL].reshape(ny, CELL, nx, CELL, BINS).transpose(1, 3, 0, 2, 4)
-    tiles = tiles.reshape(CELL * CELL, ny * nx * BINS)
-    weights = block_weights().reshape(4, CELL * CELL, 4).transpose(0, 2, 1).reshape(16, CELL * CELL)
-    cells = (weights.astype(np.float32) @ tiles).reshape(2, 2, 4, ny, nx, BINS)  # (qy, qx, cell, y, x, bin)
-    by, bx = ny - 1, nx - 1
-    blocks = np.zeros((4, by, bx, BINS), dtype=np.float32)
-    for qy in range(2):
-        for qx in range(2):
-            blocks += cells[qy, qx, :, qy:qy + by, qx:qx + bx]
-    blocks = blocks.transpose(1, 2, 0, 3)
-    blocks = blocks.reshape(by, bx, 4 * BINS)
-    norm = np.sqrt((blocks * blocks).sum(axis=2, keepdims=True)) + 0.1 * 4 * BINS
-    blocks = np.minimum(blocks / norm, 0.2)
-    return blocks / (np.sqrt((blocks * blocks).sum(axis=2, keepdims=True)) + 1e-3)
-
-
-def window_scores(image: np.ndarray) -> np.ndarray:
-    """(WY, WX) SVM score of every 64x128 window at 8-pixel steps (window (i, j) at x = 8j, y = 8i)."""
-    blocks = block_descriptors(image)
-    weights, bias = people_svm()
-    by, bx = blocks.shape[:2]
-    wy, wx = by - BLOCKS_Y + 1, bx - BLOCKS_X + 1
-    if wy < 1 or wx < 1:
-        return np.zeros((0, 0))
-    per_block = blocks.astype(np.float64) @ weights.T  # (BY, BX, 105): each block against each window slot
-    scores = np.full((wy, wx), bias)
-    for sx in range(BLOCKS_X):
-        for sy in range(BLOCKS_Y):
-            scores += per_block[sy:sy + wy, sx:sx + wx, sx * BLOCKS_Y + sy]
-    return scores
+    return scores_from_blocks(blocks_from_tiles(tiles.reshape(CELL * CELL, ny * nx * BINS), ny, nx))

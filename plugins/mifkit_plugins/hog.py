@@ -119,9 +119,12 @@ def tile_histograms(image: np.ndarray) -> np.ndarray:
 
 def block_descriptors(image: np.ndarray) -> np.ndarray:
     """(BY, BX, 36) L2-Hys normalised block histograms on the 8-pixel grid of `image`."""
-    # (64 pixels, ny * nx * 9): one column per tile and bin, so each quadrant's cell weights are one GEMM
-    tiles = tile_histograms(image)
-    ny, nx = image.shape[0] // CELL, image.shape[1] // CELL
+    return blocks_from_tiles(tile_histograms(image), image.shape[0] // CELL, image.shape[1] // CELL)
+
+
+def blocks_from_tiles(tiles: np.ndarray, ny: int, nx: int) -> np.ndarray:
+    """`block_descriptors` from the (64 pixels, ny * nx * 9) tile histograms: one column per tile and
+    bin, so each quadrant's cell weights are one GEMM."""
     weights = block_weights().reshape(4, CELL * CELL, 4).transpose(0, 2, 1).reshape(16, CELL * CELL)
     cells = (weights.astype(np.float32) @ tiles).reshape(2, 2, 4, ny, nx, BINS)  # (qy, qx, cell, y, x, bin)
     by, bx = ny - 1, nx - 1
@@ -138,7 +141,11 @@ def block_descriptors(image: np.ndarray) -> np.ndarray:
 
 def window_scores(image: np.ndarray) -> np.ndarray:
     """(WY, WX) SVM score of every 64x128 window at 8-pixel steps (window (i, j) at x = 8j, y = 8i)."""
-    blocks = block_descriptors(image)
+    return scores_from_blocks(block_descriptors(image))
+
+
+def scores_from_blocks(blocks: np.ndarray) -> np.ndarray:
+    """`window_scores` from the (BY, BX, 36) block descriptors."""
     weights, bias = people_svm()
     by, bx = blocks.shape[:2]
     wy, wx = by - BLOCKS_Y + 1, bx - BLOCKS_X + 1
