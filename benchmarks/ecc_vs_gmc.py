@@ -1,6 +1,8 @@
-"""Compare mifkit's ECC camera motion with the shared GMC reference files on real MOT frames.
+"""Compare mifkit's camera motion from images (ECC, or sparse flow with `--camera flow`) with the shared GMC
+reference files on real MOT frames.
 
     python benchmarks/ecc_vs_gmc.py --data ../shared/data [--downscale 2] [--warp-mode euclidean]
+    python benchmarks/ecc_vs_gmc.py --data ../shared/data --camera flow [--ransac-threshold 2] [--min-distance 0.01]
 
 For every frame pair it prints how far ECC's warp is from the reference (GMC-MOT17-XX.txt, keypoint-based, see
 the data README), then the median/max per sequence and the time per `estimate` call (grayscale conversion +
@@ -37,7 +39,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from mifkit.camera.files import camera_motion_filename, read_camera_motion  # noqa: E402
-from mifkit_plugins.camera import EccCameraMotion, WarpGuard, auto_downscale, identity_warp  # noqa: E402
+from mifkit_plugins.camera import (  # noqa: E402
+    EccCameraMotion,
+    FlowCameraMotion,
+    WarpGuard,
+    auto_downscale,
+    identity_warp,
+)
 
 MOVING = ["MOT17-05-FRCNN", "MOT17-10-FRCNN", "MOT17-11-FRCNN", "MOT17-13-FRCNN",
           "MOT16-05-30", "MOT16-10-30", "MOT16-11-30", "MOT16-13-30"]
@@ -48,9 +56,9 @@ class RecordingGuard(WarpGuard):
 
     last_input: np.ndarray | None = None
 
-    def __call__(self, A, width, height, prev_boxes, boxes):
+    def __call__(self, A, width, height, prev_boxes, boxes, gain=None):
         self.last_input = A
-        return super().__call__(A, width, height, prev_boxes, boxes)
+        return super().__call__(A, width, height, prev_boxes, boxes, gain=gain)
 
 
 def reference_path(data: Path, seq: str) -> Path:
@@ -108,9 +116,15 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
         guard = RecordingGuard(max_scale_change=np.inf, max_anisotropy=np.inf, max_rotation=np.inf,
                                max_translation=np.inf, max_iou_drop=1.0)
 
-    ecc = EccCameraMotion(downscale=args.downscale, warp_mode=args.warp_mode, max_iter=args.max_iter,
-                          eps=args.eps, gauss_filt_size=args.gauss_filt_size, mask_boxes=args.mask_boxes,
-                          min_correlation=args.min_correlation, guard=guard)
+    ecc: EccCameraMotion | FlowCameraMotion
+    if args.camera == "flow":
+        ecc = FlowCameraMotion(downscale=args.downscale, model=args.flow_model, max_corners=args.max_corners,
+                               min_distance=args.min_distance, grid=args.grid, ransac_threshold=args.ransac_threshold,
+                               mask_boxes=args.mask_boxes, guard=guard)
+    else:
+        ecc = EccCameraMotion(downscale=args.downscale, warp_mode=args.warp_mode, max_iter=args.max_iter,
+                              eps=args.eps, gauss_filt_size=args.gauss_filt_size, mask_boxes=args.mask_boxes,
+                              min_correlation=args.min_correlation, guard=guard)
     rows, raw_rows, replaced, ms, cpu_ms, decode_ms = [], [], [], [], [], []
     size = None
     for path in images:
@@ -133,7 +147,8 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
         raw_rows.append(compare(raw, R, *size))
         replaced.append(guard.last_input is None or not np.array_equal(raw, A))
         if not args.quiet:
-            cc = "  fail " if ecc.last_correlation is None else f"{ecc.last_correlation:6.3f}"
+            last = getattr(ecc, "last_correlation", None) if args.camera == "ecc" else ecc.last_inliers
+            cc = "  fail " if last is None else f"{last:6.3f}"
             print(f"{seq:16s} {frame_no:4d}  dt {m['dt']:6.2f}  dt_c {m['dt_c']:6.2f}  drot {m['drot']:6.3f}  "
                   f"epe {m['epe']:6.2f}  cc {cc}  {ms[-1]:6.1f} ms   "
                   f"ecc t=({A[0, 2]:7.2f},{A[1, 2]:7.2f}) rot {rotation_deg(A):6.3f}  "
@@ -150,6 +165,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="the shared data folder (default: ../shared/data relative to the repository)")
     p.add_argument("--sequences", nargs="*", default=MOVING + STATIC)
     p.add_argument("--downscale", type=float, default=None, help="default: automatic (640 -> 2, 1920 -> 4)")
+    p.add_argument("--camera", choices=["ecc", "flow"], default="ecc",
+                   help="the estimator: ECC (the `ecc` stage) or sparse flow + RANSAC (the `flow` stage)")
+    p.add_argument("--flow-model", choices=["similarity", "affine"], default="similarity", help="flow only")
+    p.add_argument("--max-corners", type=int, default=1000, help="flow only")
+    p.add_argument("--min-distance", type=float, default=0.01, help="flow only: fraction of the working width")
+    p.add_argument("--grid", type=int, default=4, help="flow only: corners picked per cell of a grid x grid")
+    p.add_argument("--ransac-threshold", type=float, default=2.0, help="flow only: full-resolution px")
     p.add_argument("--warp-mode", default="euclidean", choices=["translation", "euclidean", "affine"])
     p.add_argument("--max-iter", type=int, default=100)
     p.add_argument("--eps", type=float, default=1e-5)
@@ -171,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: no frames/ folder under {args.data}", file=sys.stderr)
         return 2
 
+    if args.camera == "flow":
+        print(f"flow: model={args.flow_model} max_corners={args.max_corners} min_distance={args.min_distance} "
+              f"grid={args.grid} ransac_threshold={args.ransac_threshold} px mask_boxes={args.mask_boxes}")
     print(f"ECC: warp_mode={args.warp_mode} downscale={args.downscale or 'auto'} max_iter={args.max_iter} "
           f"eps={args.eps:g} gauss_filt_size={args.gauss_filt_size} mask_boxes={args.mask_boxes} "
           f"min_correlation={args.min_correlation} cv2 {cv2.__version__} threads={cv2.getNumThreads()}")

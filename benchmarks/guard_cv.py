@@ -5,6 +5,11 @@ test by evidence (`still_gain_below`, the relative correlation gain over the ide
 `still_below` x `max_iou_drop`, "The guard's two settings chosen by leave-one-sequence-out").
 
     python benchmarks/guard_cv.py --data DIR --out runs/guard_cv [--pipeline mi] [--mask both|off|on] [--gauss 5 3]
+    python benchmarks/guard_cv.py --data DIR --out runs/guard_cv_flow --camera flow [--pipeline mi] [--mask ...]
+
+`--camera flow` runs the same selection for the `flow` camera stage (sparse optical flow + RANSAC; the guard
+is the same `WarpGuard`): the grid is the deadband and window cells (no gain cells: the gain is ECC's) and
+`--gauss` does not apply.
 
 DIR holds image sequences with gt (MOTChallenge folders). ECC's raw warp does not depend on the guard
 (each frame is aligned from the identity; the boxes `mask_detections` masks are this and the previous
@@ -58,6 +63,7 @@ cli = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 cli.add_argument("--data", required=True, type=Path, help="folder of image sequences with gt")
 cli.add_argument("--out", required=True, type=Path)
 cli.add_argument("--pipeline", default="mi")
+cli.add_argument("--camera", choices=("ecc", "flow"), default="ecc", help="the camera stage (default: ecc)")
 cli.add_argument("--mask", choices=("both", "off", "on"), default="both",
                  help="camera.params.mask_detections values in the grid (default: both)")
 cli.add_argument("--gauss", type=int, nargs="+", default=[5],
@@ -68,13 +74,17 @@ DROP = 0.25  # max_iou_drop, the shipped value, in every cell
 # guard settings (still_below, still_window, still_window_below, still_gain_below); still_window_below is None
 # where the window is off, still_gain_below 0 where the gain test is off
 GAINS = (0.1, 0.15, 0.2, 0.3)
+CAMERA = args.camera
 GUARD_CELLS = ([(s, 0, None, 0.0) for s in (0.0, 0.5, 1.0, 2.0)]
                + [(s, n, b, 0.0) for s, n, b in itertools.product((0.0, 1.0), (5, 15), (1.5, 2.0, 2.5, 3.0))]
-               + [(s, 0, None, q) for s in (0.0, 1.0) for q in GAINS])
+               + ([(s, 0, None, q) for s in (0.0, 1.0) for q in GAINS] if CAMERA == "ecc" else []))
 SHIPPED_GUARD = (1.0, 0, None, 0.0)
 MASKS = {"both": (False, True), "off": (False,), "on": (True,)}[args.mask]
 if len(set(args.gauss)) != len(args.gauss) or any(g < 1 or g % 2 == 0 for g in args.gauss):
     cli.error("--gauss: distinct positive odd integers")
+if CAMERA == "flow" and args.gauss != [5]:
+    cli.error("--gauss is ECC's blur: not with --camera flow")
+STAGE = cam.EccCamera if CAMERA == "ecc" else cam.FlowCamera
 # ECC settings (mask_detections, gauss_filt_size): each changes ECC's raw warp, so each has its own recording
 ECC_SETTINGS = [(mk, g) for mk in MASKS for g in args.gauss]
 # a cell: guard settings + ECC settings
@@ -108,7 +118,7 @@ def run_all(out: Path, overrides: list[str]) -> None:
 current: dict = {}
 recording: dict[str, list] = {}
 orig_call = cam.WarpGuard.__call__
-orig_estimate = cam.EccCamera.estimate
+orig_estimate = STAGE.estimate
 orig_wants_gain = cam.EccCameraMotion._wants_gain
 
 
@@ -120,9 +130,10 @@ def recording_call(self, A, width, height, prev_boxes, boxes, gain=None):
 
 
 def cell_overrides(still, window, below, gain, mask, gauss):
-    out = ["camera.use=ecc", f"camera.params.still_below={still}", f"camera.params.max_iou_drop={DROP}",
-           f"camera.params.still_window={window}", f"camera.params.mask_detections={'true' if mask else 'false'}",
-           f"camera.params.gauss_filt_size={gauss}"]
+    out = [f"camera.use={CAMERA}", f"camera.params.still_below={still}", f"camera.params.max_iou_drop={DROP}",
+           f"camera.params.still_window={window}", f"camera.params.mask_detections={'true' if mask else 'false'}"]
+    if CAMERA == "ecc":
+        out.append(f"camera.params.gauss_filt_size={gauss}")
     if gain > 0:
         out.append(f"camera.params.still_gain_below={gain}")
     return out if below is None else out + [f"camera.params.still_window_below={below}"]
@@ -144,7 +155,7 @@ for es in ECC_SETTINGS:
     rec_path = OUT / f"guard_calls{ecc_suffix(*es)}.pkl"
     if not rec_path.exists():
         recording.clear()
-        cam.EccCamera.estimate = orig_estimate
+        STAGE.estimate = orig_estimate
         cam.WarpGuard.__call__ = recording_call
         cam.EccCameraMotion._wants_gain = lambda self: True  # record the gain; the shipped cell ignores it
         run_all(OUT / f"real_shipped{ecc_suffix(*es)}", cell_overrides(*SHIPPED_GUARD, *es))
@@ -157,9 +168,10 @@ for es in ECC_SETTINGS:
 
 
 def replay_estimate(self, frame, detections):
-    """The ECC stage's estimate from the recorded guard inputs (no image decoded, no ECC run)."""
-    ecc = self.ecc
-    assert (ecc.mask_boxes, ecc.gauss_filt_size) == current["ecc"]  # the recording of this cell's ECC setting
+    """The camera stage's estimate from the recorded guard inputs (no image decoded, no ECC or flow run)."""
+    ecc = self.ecc if CAMERA == "ecc" else self.flow
+    # the recording of this cell's ECC setting (the flow stage has no blur: its recordings carry the default 5)
+    assert (ecc.mask_boxes, getattr(ecc, "gauss_filt_size", 5)) == current["ecc"]
     ecc.calls += 1
     current["k"] += 1
     if current["k"] == 0:
@@ -171,7 +183,7 @@ def replay_estimate(self, frame, detections):
     return ecc.guard(None if A is None else A.copy(), w, h, prev_boxes, boxes, gain=gain)
 
 
-cam.EccCamera.estimate = replay_estimate
+STAGE.estimate = replay_estimate
 for c in CELLS:
     d = OUT / cell_name(c)
     if not (d / "stats.json").exists():
@@ -249,7 +261,7 @@ def gain_summary(calls) -> dict:
 
 res["gain"] = {ecc_suffix(*es): {n: gain_summary(records[es][n]) for n in names} for es in ECC_SETTINGS}
 res["ecc_still"] = {cell_name(c): {n: json.loads((OUT / cell_name(c) / "stats.json").read_text())[n]
-                                   .get("camera.ecc_still") for n in names} for c in cells}
+                                   .get(f"camera.{CAMERA}_still") for n in names} for c in cells}
 for rule in ("best", "goal"):
     rows = loso(rule)
     picked_raw = {r["sequence"]: raw[r["pick"]][r["sequence"]] for r in rows}

@@ -1,5 +1,6 @@
-"""Built-in camera-motion stages: `none` (identity) and `ecc` (Enhanced Correlation Coefficient, Sec. 3.1),
-with the ECC estimator they wrap (`EccCameraMotion`, also usable on its own).
+"""Built-in camera-motion stages: `none` (identity), `ecc` (Enhanced Correlation Coefficient, Sec. 3.1) and `flow`
+(sparse optical flow with a RANSAC fit, a departure from the paper: docs/motion.md), with the estimators they wrap
+(`EccCameraMotion`, `FlowCameraMotion`, also usable on their own) and the `WarpGuard` both share.
 
 Convention (the same as the GMC files, see `mifkit.camera.files`): a warp ``A`` (2x3, float64) maps a pixel of
 the previous frame to the current one, ``x_cur = A[:, :2] @ x_prev + A[:, 2]``, in full-resolution pixel
@@ -79,76 +80,22 @@ def _to_gray(frame: np.ndarray) -> np.ndarray:
     raise ValueError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {frame.shape}")
 
 
-class EccCameraMotion:
-    """Frame-to-frame camera motion by ECC; keeps the previous frame so each frame is aligned to the one before.
-
-    Parameters (defaults tuned with ``benchmarks/ecc_vs_gmc.py`` on the shared MOT17 frames):
-
-    - `downscale`: compute on the grayscale image shrunk by this factor (INTER_AREA); the warp is converted
-      back to full-resolution pixels. None (default) picks ``auto_downscale(width)``: 2 for 640x480, 4 for
-      1920x1080: 3-10 ms of CPU per frame at 640x480 and 8-15 ms at 1080p (one thread, this 2-core CPU).
-      On the MOT17 1080p frames factor 2 instead of 4 cost ~4x the time for < 0.5 px better agreement.
-    - `warp_mode`: ``"euclidean"`` (default: rotation + translation, the paper's/Tracktor's choice),
-      ``"translation"`` or ``"affine"``. Euclidean has no zoom; on MOT17 it agreed better with the reference
-      than affine (whose extra freedom fits parallax and shear), see the benchmark.
-    - `max_iter`, `eps`: ECC termination (iterations, correlation increment); 100 / 1e-5 as in Tracktor.
-      Fewer/looser changed nothing measurable on MOT17, tighter only cost time.
-    - `gauss_filt_size`: the Gaussian blur ECC applies to both images (odd). 3 agreed with the reference
-      0.05-0.2 px better than OpenCV's default 5 on every MOT17 sequence at the same speed (the INTER_AREA
-      downscale already smooths); synthetic shifts up to 40 px (640x480) / 120 px (1080p) still converge.
-    - `mask_boxes`: exclude the boxes passed to `estimate` (and those of the previous frame) from the
-      alignment, so that walking people do not drag the estimate. On by default: on the static-camera
-      sequences, where the truth is the identity, it cut the median error from 1.2 to 0.1 px (TUD-Campus)
-      and 0.2 to 0.03 px (MOT17-02); on moving cameras it moved ECC 0-0.4 px away from the GMC reference,
-      which was itself estimated without masking people. Without boxes nothing is masked.
-    - `min_correlation`: a result whose final correlation coefficient is below this counts as a failure.
-      ECC often "converges" to a wrong warp without raising when the motion is too large; on the MOT17 and
-      TUD frames real pairs reach 0.94-0.999 while such false optima scored 0.27-0.66. 0 disables the check.
-
-    A failure (cv2.error, a non-finite warp, or a correlation below `min_correlation`) returns the identity
-    and increments `failures`; `calls` counts every `estimate` call (the first one included).
-
-    `guard` (a `WarpGuard`, optional) also rejects warps that converged but are not a pedestrian camera's
-    frame-to-frame motion, or that the detections contradict; a rejected or failed frame then returns the
-    guard's fallback (the identity, or the last trusted warp) instead of the identity.
-
-    When the guard's stillness test by evidence is on (``guard.still_gain_below > 0``), each converged frame
-    also gets `last_gain`, the relative correlation gain of the warp over the identity,
-    ``(cc1 - cc0) / (1 - cc0)``: cc1 is the correlation ECC returns for its warp, cc0 that of the identity,
-    ``cv2.computeECC`` of the two working images blurred exactly as ECC blurs them (float32,
-    ``GaussianBlur`` with a `gauss_filt_size` square kernel, sigma from the size), over the pixels both of
-    ECC's masks keep, each eroded as ECC erodes it (blurred the same way, kept where >= 0.95); unmasked, the
-    whole image (the identity's valid region). When cc0 is within 1e-3 of 1 the identity already explains
-    the pair and the gain is 0 (ECC's cc1 is taken over the warp's valid region, which differs by a few
-    border pixels; that difference must not be divided by a vanishing 1 - cc0). The gain is passed to the
-    guard. It costs two blurs and one ``computeECC`` on
-    the working image per frame, and nothing when the test is off (`last_gain` stays None). A static camera's
-    background already aligns under the identity, so a warp dragged by walking people gains little; a real
-    camera motion gains over the whole image.
+class FrameToFrameMotion:
+    """What every image-based estimator shares: the working image (grayscale, shrunk by `downscale`), the
+    detection mask, the previous frame, the conversion of a working-image warp to full-resolution pixels,
+    the optional `WarpGuard` and the `calls` / `failures` counts. A subclass aligns two working images
+    (`_align`, None on failure) and nothing else.
     """
 
-    def __init__(self, downscale: float | None = None, warp_mode: str = "euclidean", max_iter: int = 100,
-                 eps: float = 1e-5, gauss_filt_size: int = 3, mask_boxes: bool = True,
-                 min_correlation: float = 0.7, guard: "WarpGuard | None" = None) -> None:
-        if warp_mode not in _WARP_MODES:
-            raise ValueError(f"warp_mode must be one of {sorted(_WARP_MODES)}, got {warp_mode!r}")
+    def __init__(self, downscale: float | None = None, mask_boxes: bool = False,
+                 guard: "WarpGuard | None" = None) -> None:
         if downscale is not None and not downscale >= 1:
             raise ValueError(f"downscale must be >= 1 or None (automatic), got {downscale}")
-        if max_iter < 1:
-            raise ValueError(f"max_iter must be >= 1, got {max_iter}")
-        if gauss_filt_size < 1 or gauss_filt_size % 2 == 0:
-            raise ValueError(f"gauss_filt_size must be a positive odd integer, got {gauss_filt_size}")
         self.downscale = downscale
-        self.warp_mode = warp_mode
-        self.max_iter = int(max_iter)
-        self.eps = float(eps)
-        self.gauss_filt_size = int(gauss_filt_size)
         self.mask_boxes = bool(mask_boxes)
-        self.min_correlation = float(min_correlation)
         self.guard = guard
         self.calls = 0
         self.failures = 0
-        self.last_correlation: float | None = None
         self.last_gain: float | None = None
         self.reset()
 
@@ -159,9 +106,8 @@ class EccCameraMotion:
         self._full_shape: tuple[int, int] | None = None
         self._small_size: tuple[int, int] | None = None  # (width, height) of the working image
         self._prev_boxes: np.ndarray | None = None  # full-resolution detections of the previous frame
-        guard = getattr(self, "guard", None)
-        if guard is not None:
-            guard.reset()
+        if self.guard is not None:
+            self.guard.reset()
 
     @property
     def effective_downscale(self) -> tuple[float, float] | None:
@@ -230,8 +176,7 @@ class EccCameraMotion:
         only used with ``mask_boxes=True``.
         """
         self.calls += 1
-        self.last_correlation = None
-        self.last_gain = None
+        self._forget_last()
         small = self._prepare(frame_bgr)
         mask = self._mask(boxes)
         prev, prev_mask, prev_boxes = self._prev, self._prev_mask, self._prev_boxes
@@ -245,6 +190,84 @@ class EccCameraMotion:
         assert self._full_shape is not None
         h, w = self._full_shape
         return self.guard(A, w, h, prev_boxes, self._prev_boxes, gain=self.last_gain)
+
+    def _forget_last(self) -> None:
+        """Clear what the previous call recorded about its alignment (diagnostics a subclass keeps)."""
+        self.last_gain = None
+
+    def _align(self, prev: np.ndarray, prev_mask, small: np.ndarray, mask) -> np.ndarray | None:
+        """The warp from the previous working image to this one, in full-resolution pixels; None on failure
+        (counted in `failures`). The masks are None or uint8 with 0 on the detections left out."""
+        raise NotImplementedError
+
+class EccCameraMotion(FrameToFrameMotion):
+    """Frame-to-frame camera motion by ECC; keeps the previous frame so each frame is aligned to the one before.
+
+    Parameters (defaults tuned with ``benchmarks/ecc_vs_gmc.py`` on the shared MOT17 frames):
+
+    - `downscale`: compute on the grayscale image shrunk by this factor (INTER_AREA); the warp is converted
+      back to full-resolution pixels. None (default) picks ``auto_downscale(width)``: 2 for 640x480, 4 for
+      1920x1080: 3-10 ms of CPU per frame at 640x480 and 8-15 ms at 1080p (one thread, this 2-core CPU).
+      On the MOT17 1080p frames factor 2 instead of 4 cost ~4x the time for < 0.5 px better agreement.
+    - `warp_mode`: ``"euclidean"`` (default: rotation + translation, the paper's/Tracktor's choice),
+      ``"translation"`` or ``"affine"``. Euclidean has no zoom; on MOT17 it agreed better with the reference
+      than affine (whose extra freedom fits parallax and shear), see the benchmark.
+    - `max_iter`, `eps`: ECC termination (iterations, correlation increment); 100 / 1e-5 as in Tracktor.
+      Fewer/looser changed nothing measurable on MOT17, tighter only cost time.
+    - `gauss_filt_size`: the Gaussian blur ECC applies to both images (odd). 3 agreed with the reference
+      0.05-0.2 px better than OpenCV's default 5 on every MOT17 sequence at the same speed (the INTER_AREA
+      downscale already smooths); synthetic shifts up to 40 px (640x480) / 120 px (1080p) still converge.
+    - `mask_boxes`: exclude the boxes passed to `estimate` (and those of the previous frame) from the
+      alignment, so that walking people do not drag the estimate. On by default: on the static-camera
+      sequences, where the truth is the identity, it cut the median error from 1.2 to 0.1 px (TUD-Campus)
+      and 0.2 to 0.03 px (MOT17-02); on moving cameras it moved ECC 0-0.4 px away from the GMC reference,
+      which was itself estimated without masking people. Without boxes nothing is masked.
+    - `min_correlation`: a result whose final correlation coefficient is below this counts as a failure.
+      ECC often "converges" to a wrong warp without raising when the motion is too large; on the MOT17 and
+      TUD frames real pairs reach 0.94-0.999 while such false optima scored 0.27-0.66. 0 disables the check.
+
+    A failure (cv2.error, a non-finite warp, or a correlation below `min_correlation`) returns the identity
+    and increments `failures`; `calls` counts every `estimate` call (the first one included).
+
+    `guard` (a `WarpGuard`, optional) also rejects warps that converged but are not a pedestrian camera's
+    frame-to-frame motion, or that the detections contradict; a rejected or failed frame then returns the
+    guard's fallback (the identity, or the last trusted warp) instead of the identity.
+
+    When the guard's stillness test by evidence is on (``guard.still_gain_below > 0``), each converged frame
+    also gets `last_gain`, the relative correlation gain of the warp over the identity,
+    ``(cc1 - cc0) / (1 - cc0)``: cc1 is the correlation ECC returns for its warp, cc0 that of the identity,
+    ``cv2.computeECC`` of the two working images blurred exactly as ECC blurs them (float32,
+    ``GaussianBlur`` with a `gauss_filt_size` square kernel, sigma from the size), over the pixels both of
+    ECC's masks keep, each eroded as ECC erodes it (blurred the same way, kept where >= 0.95); unmasked, the
+    whole image (the identity's valid region). When cc0 is within 1e-3 of 1 the identity already explains
+    the pair and the gain is 0 (ECC's cc1 is taken over the warp's valid region, which differs by a few
+    border pixels; that difference must not be divided by a vanishing 1 - cc0). The gain is passed to the
+    guard. It costs two blurs and one ``computeECC`` on
+    the working image per frame, and nothing when the test is off (`last_gain` stays None). A static camera's
+    background already aligns under the identity, so a warp dragged by walking people gains little; a real
+    camera motion gains over the whole image.
+    """
+
+    def __init__(self, downscale: float | None = None, warp_mode: str = "euclidean", max_iter: int = 100,
+                 eps: float = 1e-5, gauss_filt_size: int = 3, mask_boxes: bool = True,
+                 min_correlation: float = 0.7, guard: "WarpGuard | None" = None) -> None:
+        if warp_mode not in _WARP_MODES:
+            raise ValueError(f"warp_mode must be one of {sorted(_WARP_MODES)}, got {warp_mode!r}")
+        if max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+        if gauss_filt_size < 1 or gauss_filt_size % 2 == 0:
+            raise ValueError(f"gauss_filt_size must be a positive odd integer, got {gauss_filt_size}")
+        self.warp_mode = warp_mode
+        self.max_iter = int(max_iter)
+        self.eps = float(eps)
+        self.gauss_filt_size = int(gauss_filt_size)
+        self.min_correlation = float(min_correlation)
+        self.last_correlation: float | None = None
+        super().__init__(downscale=downscale, mask_boxes=mask_boxes, guard=guard)
+
+    def _forget_last(self) -> None:
+        super()._forget_last()
+        self.last_correlation = None
 
     def _wants_gain(self) -> bool:
         """Whether `_align` computes the correlation gain over the identity (only when the guard tests it)."""
@@ -298,6 +321,128 @@ class EccCameraMotion:
         if self._wants_gain():
             self.last_gain = self._gain(prev, prev_mask, small, mask, float(cc))
         return self._to_full(W)
+
+
+_FLOW_MODELS = ("similarity", "affine")
+
+
+class FlowCameraMotion(FrameToFrameMotion):
+    """Frame-to-frame camera motion from sparse optical flow: corners of the previous working image
+    (`cv2.goodFeaturesToTrack`), followed into this one by pyramidal Lucas-Kanade, and a warp fitted to the
+    pairs by RANSAC (`cv2.estimateAffinePartial2D`: rotation, zoom and translation; or a full affine).
+
+    Why beside ECC: ECC maximises one correlation over the whole image, so walking people pull it; a RANSAC
+    fit lets each corner vote and drops the ones that do not follow the majority, the background. Here a
+    pair is an inlier only within `ransac_threshold` full-resolution pixels of the fitted warp; a walking
+    pedestrian moves 2-5 px per frame in 640x480 to 1080p footage at 25-30 frames/s, so a 2 px bound
+    leaves them out, while Lucas-Kanade's own error on a textured corner is a fraction of a pixel.
+    The corners are picked per cell of a `grid` x `grid` partition of the image, at most
+    ``max_corners / grid**2`` in each and the quality relative to the cell's best corner, and at least
+    `min_distance` (a fraction of the working image's width) apart: each region of the image gets an equal
+    vote, so a high-contrast crowd cannot outvote the background by its corner count alone (with one cell,
+    the corners of a strongly textured person can outnumber a plain background's).
+
+    A failure (fewer than `min_inliers` pairs agreeing, or fewer than `min_inlier_ratio` of the pairs
+    followed: a fit to noise, as when the frame goes blank; no corner found, a non-finite warp, cv2.error)
+    returns the guard's fallback (the identity without a guard) and counts in `failures`. `last_pairs` and
+    `last_inliers` hold the number of corner pairs followed and the inlier count of the last fit (None when
+    there was none). Deterministic: OpenCV's RANSAC
+    draws its samples from a generator seeded afresh on every call.
+    """
+
+    def __init__(self, downscale: float | None = None, model: str = "similarity", max_corners: int = 1000,
+                 quality: float = 0.01, min_distance: float = 0.01, grid: int = 4, ransac_threshold: float = 2.0,
+                 min_inliers: int = 10, min_inlier_ratio: float = 0.1, mask_boxes: bool = False,
+                 guard: "WarpGuard | None" = None) -> None:
+        if model not in _FLOW_MODELS:
+            raise ValueError(f"model must be one of {list(_FLOW_MODELS)}, got {model!r}")
+        if max_corners < 3:
+            raise ValueError(f"max_corners must be >= 3, got {max_corners}")
+        if not 0 < quality < 1:
+            raise ValueError(f"quality must be > 0 and < 1, got {quality}")
+        if not 0 <= min_distance < 1:
+            raise ValueError(f"min_distance must be >= 0 and < 1 (a fraction of the width), got {min_distance}")
+        if not ransac_threshold > 0:
+            raise ValueError(f"ransac_threshold must be > 0, got {ransac_threshold}")
+        if isinstance(grid, bool) or int(grid) != grid or not 1 <= grid <= 16:
+            raise ValueError(f"grid must be an integer from 1 to 16, got {grid!r}")
+        if min_inliers < 3:
+            raise ValueError(f"min_inliers must be >= 3, got {min_inliers}")
+        if not 0 <= min_inlier_ratio <= 1:
+            raise ValueError(f"min_inlier_ratio must be in [0, 1], got {min_inlier_ratio}")
+        self.model = model
+        self.max_corners = int(max_corners)
+        self.quality = float(quality)
+        self.min_distance = float(min_distance)
+        self.grid = int(grid)
+        self.ransac_threshold = float(ransac_threshold)
+        self.min_inliers = int(min_inliers)
+        self.min_inlier_ratio = float(min_inlier_ratio)
+        self.last_inliers: int | None = None
+        self.last_pairs: int | None = None
+        super().__init__(downscale=downscale, mask_boxes=mask_boxes, guard=guard)
+
+    def _forget_last(self) -> None:
+        super()._forget_last()
+        self.last_inliers = None
+        self.last_pairs = None
+
+    def _corners(self, prev: np.ndarray, prev_mask) -> np.ndarray:
+        """(N, 1, 2) float32 corners of the working image, picked cell by cell of the grid."""
+        h, w = prev.shape
+        ys = np.linspace(0, h, self.grid + 1).round().astype(int)
+        xs = np.linspace(0, w, self.grid + 1).round().astype(int)
+        per_cell = max(1, -(-self.max_corners // self.grid ** 2))
+        distance = max(1.0, self.min_distance * w)
+        found = []
+        for y0, y1 in zip(ys[:-1], ys[1:]):
+            for x0, x1 in zip(xs[:-1], xs[1:]):
+                if y1 - y0 < 3 or x1 - x0 < 3:
+                    continue
+                cell_mask = None if prev_mask is None else prev_mask[y0:y1, x0:x1]
+                if cell_mask is not None and not cell_mask.any():
+                    continue
+                pts = cv2.goodFeaturesToTrack(prev[y0:y1, x0:x1], maxCorners=per_cell, qualityLevel=self.quality,
+                                              minDistance=distance, mask=cell_mask, blockSize=3)
+                if pts is not None:
+                    found.append(pts.reshape(-1, 2) + np.array([x0, y0], dtype=np.float32))
+        if not found:
+            return np.empty((0, 1, 2), dtype=np.float32)
+        return np.concatenate(found).astype(np.float32).reshape(-1, 1, 2)
+
+    def _align(self, prev: np.ndarray, prev_mask, small: np.ndarray, mask) -> np.ndarray | None:
+        scale = self.effective_downscale
+        assert scale is not None  # a frame has been seen
+        try:
+            corners = self._corners(prev, prev_mask)
+            if len(corners) < self.min_inliers:
+                self.failures += 1
+                return None
+            moved, status, _ = cv2.calcOpticalFlowPyrLK(prev, small, corners, None, winSize=(21, 21), maxLevel=3)
+            found = status.ravel() == 1
+            src, dst = corners[found].reshape(-1, 2), moved[found].reshape(-1, 2)
+            if mask is not None and len(dst):  # pairs landing on this frame's detections are left out too
+                u = np.clip(np.rint(dst[:, 0]).astype(int), 0, mask.shape[1] - 1)
+                v = np.clip(np.rint(dst[:, 1]).astype(int), 0, mask.shape[0] - 1)
+                keep = mask[v, u] > 0
+                src, dst = src[keep], dst[keep]
+            self.last_pairs = len(src)
+            if len(src) < self.min_inliers:
+                self.failures += 1
+                return None
+            fit = cv2.estimateAffinePartial2D if self.model == "similarity" else cv2.estimateAffine2D
+            # the threshold is in full-resolution pixels; the fit works in working pixels
+            W, inliers = fit(src, dst, method=cv2.RANSAC,
+                             ransacReprojThreshold=self.ransac_threshold / float(np.mean(scale)))
+        except cv2.error:
+            self.failures += 1
+            return None
+        self.last_inliers = 0 if inliers is None else int(np.count_nonzero(inliers))
+        if (W is None or self.last_inliers < self.min_inliers or self.last_inliers < self.min_inlier_ratio * len(src)
+                or not np.isfinite(W).all()):
+            self.failures += 1
+            return None
+        return self._to_full(np.asarray(W, dtype=np.float64))
 
 
 def _best_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -480,20 +625,14 @@ class NoCameraMotion(CameraStage[NoParams]):
 
 
 @dataclass(frozen=True)
-class EccParams:
+class GuardedCameraParams:
+    """The parameters every image-based camera stage shares: its working image and its `WarpGuard`."""
+
     downscale: float | None = param(None, "work on the grayscale image shrunk by this factor; null = automatic "
                                           "(width brought to <= 480 px: 2 for 640x480, 4 for 1080p)", ge=1.0)
-    warp_mode: Literal["translation", "euclidean", "affine"] = param(
-        "euclidean", "ECC motion model: translation, euclidean (rotation + translation) or affine")
-    max_iter: int = param(100, "ECC termination: maximum iterations", ge=1)
-    eps: float = param(1e-5, "ECC termination: minimum correlation increment", gt=0.0)
-    gauss_filt_size: int = param(5, "Gaussian blur applied by ECC to both images (odd); the estimator class "
-                                    "defaults to 3 (see docs/motion.md, camera motion from images)", ge=1)
     mask_detections: bool = param(False, "leave this frame's (and the previous frame's) detections out of the "
                                          "alignment, so walking people do not drag the estimate (more accurate "
                                          "camera motion; for tracking, see docs/motion.md)")
-    min_correlation: float = param(0.7, "a final correlation below this counts as a non-convergence "
-                                        "(the fallback warp is used); 0 disables the check", ge=0.0, le=1.0)
     max_scale_change: float = param(0.05, "a warp whose zoom differs from 1 by more than this per frame is "
                                           "not trusted", ge=0.0)
     max_anisotropy: float = param(0.05, "a warp whose linear part stretches one direction more than the other "
@@ -506,20 +645,48 @@ class EccParams:
                                      "with this frame's by more than this (against no warp) is not trusted; "
                                      "1 disables the check", ge=0.0, le=1.0)
     still_below: float = param(1.0, "a trusted warp moving no image corner by this many pixels is taken as "
-                                     "the identity (below ECC's noise; 0: every warp as estimated)", ge=0.0)
+                                     "the identity (below the estimate's noise; 0: every warp as estimated)", ge=0.0)
     still_window: int = param(0, "windowed stillness test: a trusted warp is also taken as the identity when the "
                                  "median corner motion of the last this many trusted warps (this one included) "
                                  "is below still_window_below; 0: off", ge=0)
     still_window_below: float = param(2.0, "the windowed stillness test's bound on the median corner motion "
                                            "(px)", ge=0.0)
+    fallback: Literal["identity", "previous"] = param(
+        "identity", "warp of a frame whose estimate is not trusted: the identity (still camera) or the last "
+                    "trusted warp (for at most 5 frames in a row)")
+
+
+def _guard(params: GuardedCameraParams, still_gain_below: float = 0.0) -> WarpGuard:
+    return WarpGuard(max_scale_change=params.max_scale_change, max_anisotropy=params.max_anisotropy,
+                     max_rotation=params.max_rotation, max_translation=params.max_translation,
+                     max_iou_drop=params.max_iou_drop, fallback=params.fallback, still_below=params.still_below,
+                     still_window=params.still_window, still_window_below=params.still_window_below,
+                     still_gain_below=still_gain_below)
+
+
+def _guard_stats(prefix: str, estimator: FrameToFrameMotion, failures: str) -> dict[str, float | int]:
+    guard = estimator.guard
+    assert guard is not None  # the stages always build their estimator with a guard
+    return {f"{prefix}_calls": estimator.calls, f"{prefix}_{failures}": estimator.failures,
+            f"{prefix}_implausible": guard.implausible, f"{prefix}_disagreements": guard.disagreements,
+            f"{prefix}_fallbacks": guard.fallbacks, f"{prefix}_still": guard.still}
+
+
+@dataclass(frozen=True)
+class EccParams(GuardedCameraParams):
+    warp_mode: Literal["translation", "euclidean", "affine"] = param(
+        "euclidean", "ECC motion model: translation, euclidean (rotation + translation) or affine")
+    max_iter: int = param(100, "ECC termination: maximum iterations", ge=1)
+    eps: float = param(1e-5, "ECC termination: minimum correlation increment", gt=0.0)
+    gauss_filt_size: int = param(5, "Gaussian blur applied by ECC to both images (odd); the estimator class "
+                                    "defaults to 3 (see docs/motion.md, camera motion from images)", ge=1)
+    min_correlation: float = param(0.7, "a final correlation below this counts as a non-convergence "
+                                        "(the fallback warp is used); 0 disables the check", ge=0.0, le=1.0)
     still_gain_below: float = param(0.0, "stillness test by evidence: a trusted warp whose relative correlation "
                                          "gain over the identity, (cc1 - cc0) / (1 - cc0) on ECC's blurred "
                                          "working images, is below this is taken as the identity (a static "
                                          "camera's background already aligns; walking people drag the warp "
                                          "but gain little); 0: off", ge=0.0, lt=1.0)
-    fallback: Literal["identity", "previous"] = param(
-        "identity", "warp of a frame whose estimate is not trusted: the identity (still camera) or the last "
-                    "trusted warp (for at most 5 frames in a row)")
 
 
 class EccCamera(CameraStage[EccParams]):
@@ -541,27 +708,62 @@ class EccCamera(CameraStage[EccParams]):
                                    max_iter=params.max_iter, eps=params.eps,
                                    gauss_filt_size=params.gauss_filt_size, mask_boxes=params.mask_detections,
                                    min_correlation=params.min_correlation,
-                                   guard=WarpGuard(max_scale_change=params.max_scale_change,
-                                                   max_anisotropy=params.max_anisotropy,
-                                                   max_rotation=params.max_rotation,
-                                                   max_translation=params.max_translation,
-                                                   max_iou_drop=params.max_iou_drop, fallback=params.fallback,
-                                                   still_below=params.still_below,
-                                                   still_window=params.still_window,
-                                                   still_window_below=params.still_window_below,
-                                                   still_gain_below=params.still_gain_below))
+                                   guard=_guard(params, still_gain_below=params.still_gain_below))
 
     def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
         return self.ecc.estimate(frame.image(), detections.boxes)
 
     def stats(self) -> dict[str, float | int]:
-        guard = self.ecc.guard
-        assert guard is not None  # the stage always builds its estimator with a guard
-        return {"ecc_calls": self.ecc.calls, "ecc_nonconvergences": self.ecc.failures,
-                "ecc_implausible": guard.implausible, "ecc_disagreements": guard.disagreements,
-                "ecc_fallbacks": guard.fallbacks, "ecc_still": guard.still}
+        return _guard_stats("ecc", self.ecc, "nonconvergences")
+
+
+@dataclass(frozen=True)
+class FlowParams(GuardedCameraParams):
+    model: Literal["similarity", "affine"] = param(
+        "similarity", "warp fitted to the corner pairs: similarity (rotation, zoom, translation) or affine")
+    max_corners: int = param(1000, "at most this many corners of the previous frame are followed", ge=3)
+    quality: float = param(0.01, "corner quality, relative to the best corner of the frame (goodFeaturesToTrack)",
+                           gt=0.0, lt=1.0)
+    min_distance: float = param(0.01, "least distance between two corners, as a fraction of the working image's "
+                                      "width (spreads them over the image)", ge=0.0, lt=1.0)
+    grid: int = param(4, "corners are picked in each cell of a grid x grid partition of the image, an equal share "
+                         "per cell (so a textured crowd cannot outvote the background)", ge=1, le=16)
+    ransac_threshold: float = param(2.0, "a corner pair is an inlier within this many full-resolution pixels of "
+                                         "the fitted warp (below a walking person's motion per frame)", gt=0.0)
+    min_inliers: int = param(10, "a fit with fewer inliers counts as a failure (the fallback warp is used)", ge=3)
+    min_inlier_ratio: float = param(0.1, "a fit whose inliers are fewer than this fraction of the corners followed "
+                                         "counts as a failure (a fit to noise)", ge=0.0, le=1.0)
+    # the deadband's default for this stage, chosen by leave-one-sequence-out (docs/results.md, "Camera motion
+    # from sparse flow"): 0.5 px in 21 of 22 folds; ECC's 1 px was chosen for ECC's noise
+    still_below: float = param(0.5, "a trusted warp moving no image corner by this many pixels is taken as "
+                                     "the identity (below the estimate's noise; 0: every warp as estimated)", ge=0.0)
+
+
+class FlowCamera(CameraStage[FlowParams]):
+    """Frame-to-frame camera warp from sparse optical flow and a RANSAC fit (walking people are outliers); a
+    warp it cannot trust (`WarpGuard`) is replaced by the fallback for that frame. Not the paper's ECC:
+    docs/motion.md."""
+
+    name = "flow"
+    Params = FlowParams
+    needs_images = True
+
+    def __init__(self, params: FlowParams, sequence: SequenceInfo) -> None:
+        super().__init__(params, sequence)
+        self.flow = FlowCameraMotion(downscale=params.downscale, model=params.model,
+                                     max_corners=params.max_corners, quality=params.quality,
+                                     min_distance=params.min_distance, grid=params.grid,
+                                     ransac_threshold=params.ransac_threshold, min_inliers=params.min_inliers,
+                                     min_inlier_ratio=params.min_inlier_ratio, mask_boxes=params.mask_detections,
+                                     guard=_guard(params))
+
+    def estimate(self, frame: Frame, detections: Detections) -> np.ndarray:
+        return self.flow.estimate(frame.image(), detections.boxes)
+
+    def stats(self) -> dict[str, float | int]:
+        return _guard_stats("flow", self.flow, "failures")
 
 
 @hookimpl
 def register_stages():
-    return [NoCameraMotion, EccCamera]
+    return [NoCameraMotion, EccCamera, FlowCamera]
