@@ -285,7 +285,7 @@ def _report(pipeline_name: str, results: list[SourceResult], out_dir: Path) -> d
     stats = print_stats(r.stats for r in results)
     if stats.get("camera.identity_warps"):
         print(f"notice: motion stage '{pipeline_name}' uses camera motion, but the pipeline has "
-              f"no camera stage: a static camera was assumed (--set camera.use=ecc estimates it from the frames)",
+              f"no camera stage: a static camera was assumed (--set camera.use=flow estimates it from the frames)",
               file=sys.stderr)
     return stats
 

@@ -1,7 +1,7 @@
 # Table 1, row "MI": motion integration (Eq. 3-4), the paper's motion model, with the shared
 # detection thresholds, association and lifecycle of every Table 1 row (the other rows extend
 # this file and change only motion.use). Camera motion: pass --camera-motion DIR (GMC files) or
-# set camera.use: ecc on sequences with images; with neither, a static camera is assumed (identity
+# set camera.use: flow (or the paper's ecc) on sequences with images; with neither, a static camera is assumed (identity
 # warps, Ic = 0) and `mifkit run` says so in one line.
 # The thresholds and lifetimes below were checked by cross-validation over MOT17 train (3 folds by
 # video, `mifkit tune`, examples/tune/mi_defaults_space.yaml) and on held-out image sequences; the
