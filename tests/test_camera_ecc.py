@@ -203,20 +203,27 @@ def test_real_pair_agrees_with_the_gmc_reference():
     corners), hence 1.5 px at the centre, 3 px mean over the image and 0.15 deg. Inverting the warp or
     dropping the downscale factor would put the centre ~6 px / ~2 px off.
     """
+    ecc = EccCameraMotion(mask_boxes=False)  # as the reference was estimated
+    A, ref, centre_error, mean_error = against_gmc_reference(ecc)
+    assert centre_error < 1.5 and mean_error < 3.0
+    assert abs(rotation_deg(A) - rotation_deg(ref)) < 0.15
+
+
+def against_gmc_reference(estimator) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The estimator's warp for MOT17-05 frames 1 -> 2, the reference, and the distance between them at
+    the image centre and on average over a 9x9 grid (px); the estimator must work at downscale 2."""
     ref = read_camera_motion(DATA / "GMC-MOT17-05.txt", n_frames=2)[1]
     f1 = cv2.imread(str(DATA / "MOT17-05-000001.jpg"))
     f2 = cv2.imread(str(DATA / "MOT17-05-000002.jpg"))
     assert f1.shape == (480, 640, 3)
-    ecc = EccCameraMotion(mask_boxes=False)  # as the reference was estimated
-    ecc.estimate(f1)
-    A = ecc.estimate(f2)
-    assert ecc.failures == 0 and ecc.effective_downscale == (2.0, 2.0)
+    estimator.estimate(f1)
+    A = estimator.estimate(f2)
+    assert estimator.failures == 0 and estimator.effective_downscale == (2.0, 2.0)
     centre = np.array([[319.5, 239.5]])
-    assert np.linalg.norm(warp_points(centre, A) - warp_points(centre, ref)) < 1.5
     xs, ys = np.meshgrid(np.linspace(0, 639, 9), np.linspace(0, 479, 9))
     grid = np.column_stack([xs.ravel(), ys.ravel()])
-    assert np.linalg.norm(warp_points(grid, A) - warp_points(grid, ref), axis=1).mean() < 3.0
-    assert abs(rotation_deg(A) - rotation_deg(ref)) < 0.15
+    return (A, ref, float(np.linalg.norm(warp_points(centre, A) - warp_points(centre, ref))),
+            float(np.linalg.norm(warp_points(grid, A) - warp_points(grid, ref), axis=1).mean()))
 
 
 def test_warp_boxes_hand_computed():

@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from mifkit.camera.files import read_camera_motion
 from mifkit.errors import MifkitError
 from mifkit.params import build_params
-from mifkit_plugins.camera import EccCameraMotion, FlowCamera, FlowCameraMotion, FlowParams, WarpGuard, is_identity, warp_points
-from test_camera_ecc import H, W, bgr, crops, max_corner_error, moving_person_pair, rotation_deg, similarity, texture
+from mifkit_plugins.camera import EccCameraMotion, FlowCamera, FlowCameraMotion, FlowParams, WarpGuard, is_identity
+from test_camera_ecc import (H, W, against_gmc_reference, bgr, crops, max_corner_error, moving_person_pair,
+                             rotation_deg, similarity, texture)
 
 DATA = Path(__file__).parent / "data" / "camera"
 
@@ -116,19 +116,11 @@ def test_the_same_frames_give_the_same_bytes():
 
 
 def test_real_pair_agrees_with_the_gmc_reference():
-    """MOT17-05 frames 1 -> 2 (walking camera) against the shared keypoint-based GMC estimate. Measured: the
-    image centre within 0.3 px of it and 0.5 px mean over the image; inverting the warp or dropping the
-    downscale factor would put the centre ~6 px / ~2 px off."""
-    ref = read_camera_motion(DATA / "GMC-MOT17-05.txt", n_frames=2)[1]
-    flow = FlowCameraMotion()
-    flow.estimate(cv2.imread(str(DATA / "MOT17-05-000001.jpg")))
-    A = flow.estimate(cv2.imread(str(DATA / "MOT17-05-000002.jpg")))
-    assert flow.failures == 0 and flow.effective_downscale == (2.0, 2.0)
-    centre = np.array([[319.5, 239.5]])
-    assert np.linalg.norm(warp_points(centre, A) - warp_points(centre, ref)) < 1.0
-    xs, ys = np.meshgrid(np.linspace(0, 639, 9), np.linspace(0, 479, 9))
-    grid = np.column_stack([xs.ravel(), ys.ravel()])
-    assert np.linalg.norm(warp_points(grid, A) - warp_points(grid, ref), axis=1).mean() < 1.5
+    """MOT17-05 frames 1 -> 2 (walking camera) against the shared keypoint-based GMC estimate (see the ECC
+    test). Measured: 0.36 px at the image centre and 0.66 px mean over the image (ECC: 0.76 and 1.30); inverting
+    the warp or dropping the downscale factor would put the centre ~6 px / ~2 px off."""
+    _, _, centre_error, mean_error = against_gmc_reference(FlowCameraMotion())
+    assert centre_error < 1.0 and mean_error < 1.5
 
 
 @pytest.mark.parametrize("bad", [{"model": "perspective"}, {"max_corners": 2}, {"quality": 0.0}, {"quality": 1.0},
