@@ -13,8 +13,12 @@ import sys
 
 from helpers import MINI_SEQ, ROOT
 
+# A shell that starts the suite in the background without job control (`cmd &` in a script) leaves SIGINT
+# ignored in every child, and Python then installs no handler for it; the test is about mifkit's handling
+# of a Ctrl-C, so the child first takes Python's default handler, as a terminal gives it.
 CHILD = """
 import os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
 os.register_at_fork(after_in_parent=lambda: os.kill(os.getpid(), signal.SIGINT))
 from mifkit.cli import main
 sys.exit(main(sys.argv[1:]))

@@ -149,6 +149,7 @@ def test_ctrl_c_stops_cleanly_with_what_was_tracked_written(tmp_path):
 
     child = (
         "import os, signal, sys\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"  # as in tests/test_sigint.py
         "import mifkit.tracker as t\n"
         "update = t.Tracker.update\n"
         "def interrupted(self, *a, **k):\n"
