@@ -96,6 +96,18 @@ def test_blank_and_unrelated_frames_fail_to_the_identity_and_are_counted():
     assert not is_identity(loose.estimate(texture(H, W, seed=6))) and loose.failures == 0
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (5, 5), (16, 12), (3, 200), (200, 3)])
+def test_frames_too_small_for_corners_fail_to_the_identity(shape):
+    """Grid cells under 3 px are skipped, so a tiny or sliver frame finds too few corners: a counted failure,
+    not an OpenCV error."""
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 255, shape, dtype=np.uint8)
+    flow = FlowCameraMotion(guard=WarpGuard())
+    flow.estimate(frame)
+    np.testing.assert_array_equal(flow.estimate(np.roll(frame, 1, axis=1)), np.eye(2, 3))
+    assert flow.failures == 1 and flow.guard.failed == 1
+
+
 def test_a_failed_frame_gets_the_guards_fallback():
     frames = crops(texture(H + 200, W + 200, seed=4), step=(3, 3), n=2)
     guard = WarpGuard(fallback="previous")
