@@ -118,13 +118,18 @@ def test_a_failed_frame_gets_the_guards_fallback():
     assert guard.failed == 1 and guard.fallbacks == 1
 
 
-def test_the_same_frames_give_the_same_bytes():
+def test_the_same_frames_give_the_same_bytes_on_any_thread_count():
     frames, boxes = moving_person_pair()
     runs = []
-    for _ in range(2):
-        flow = FlowCameraMotion()
-        runs.append([flow.estimate(f, b).tobytes() for f, b in zip(frames, boxes)])
-    assert runs[0] == runs[1]
+    threads = cv2.getNumThreads()
+    try:
+        for n in (1, 2, 4, 1):
+            cv2.setNumThreads(n)
+            flow = FlowCameraMotion()
+            runs.append([flow.estimate(f, b).tobytes() for f, b in zip(frames, boxes)])
+    finally:
+        cv2.setNumThreads(threads)
+    assert all(r == runs[0] for r in runs)
 
 
 def test_real_pair_agrees_with_the_gmc_reference():
