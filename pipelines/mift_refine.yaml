@@ -8,7 +8,7 @@
 # - update_unmatched true with trust_score 0.9: a track no detection matched is carried on its refined
 #   box (Tracktor), but only while the head scores that box 0.9 or more; below, the track keeps its
 #   motion prediction and ages as without refine (carrying every box, trust 0.5, doubled the false
-#   positives on ADL-Rundle-6; at 0.9 they rise 15 % while the misses fall 8 %);
+#   positives on ADL-Rundle-6; at 0.9 they rise 14 % while the misses fall 8 % over the ten);
 # - box_weight 1: a trusted box replaces the prediction (0.7 without carrying);
 # - min_person_score 0: the person score ends no track (ending tracks on it cost IDF1 held out);
 # - birth_iou 0.3: an unmatched detection overlapping a refined track box by more starts no track
