@@ -128,15 +128,15 @@ def _ecc_memo_store():
 
 @pytest.fixture
 def ecc_memo(_ecc_memo_store, monkeypatch):
-    """ECC alignments remembered across the session, keyed by the estimator's settings and the exact
-    working images and masks: the byte-identity and regression tests align the same frames for
-    several pipelines, and for the Tracker and `mifkit run`. `_align` is a pure function of those
-    (its counters and last correlation are replayed), which tests/test_reid_memo.py checks."""
+    """Camera alignments (the `ecc` and `flow` estimators' `_align`) remembered across the session,
+    keyed by the estimator's class and settings and the exact working images and masks: the
+    byte-identity and regression tests align the same frames for several pipelines, and for the
+    Tracker and `mifkit run`. `_align` is a pure function of those (its failure count and `last_*`
+    diagnostics are replayed), which tests/test_reid_memo.py checks for both."""
     import hashlib
 
-    from mifkit_plugins.camera import EccCameraMotion
+    from mifkit_plugins.camera import EccCameraMotion, FlowCameraMotion
 
-    original = EccCameraMotion._align
     memo, counts = _ecc_memo_store
 
     def digest(a) -> bytes:
@@ -144,26 +144,32 @@ def ecc_memo(_ecc_memo_store, monkeypatch):
             return b""
         return hashlib.sha1(np.ascontiguousarray(a).tobytes()).digest() + str(a.shape).encode()
 
-    def align(self, prev, prev_mask, small, mask):
-        key = (self.warp_mode, self.max_iter, self.eps, self.gauss_filt_size, self.min_correlation,
-               self.effective_downscale, self._full_shape,
-               digest(prev), digest(prev_mask), digest(small), digest(mask))
-        if key in memo:
-            counts["hits"] += 1
-            result, failed, correlation = memo[key]
-        else:
-            counts["misses"] += 1
-            before = self.failures
-            result = original(self, prev, prev_mask, small, mask)
-            failed, correlation = self.failures - before, self.last_correlation
-            memo[key] = (None if result is None else result.copy(), failed, correlation)
-            return result
-        self.failures += failed
-        self.last_correlation = correlation
-        return None if result is None else result.copy()
+    def memoised(original):
+        def align(self, prev, prev_mask, small, mask):
+            settings = tuple(sorted((k, v) for k, v in vars(self).items() if not k.startswith(("_", "last_"))
+                                    and k not in ("calls", "failures", "guard")))
+            key = (type(self).__name__, settings, self.effective_downscale, self._full_shape,
+                   digest(prev), digest(prev_mask), digest(small), digest(mask))
+            if key in memo:
+                counts["hits"] += 1
+                result, failed, last = memo[key]
+            else:
+                counts["misses"] += 1
+                before = self.failures
+                result = original(self, prev, prev_mask, small, mask)
+                last = {k: v for k, v in vars(self).items() if k.startswith("last_")}
+                memo[key] = (None if result is None else result.copy(), self.failures - before, last)
+                return result
+            self.failures += failed
+            vars(self).update(last)
+            return None if result is None else result.copy()
+        return align
 
-    monkeypatch.setattr(EccCameraMotion, "_align", align)
-    counts["original"] = original
+    counts["originals"] = {}
+    for cls in (EccCameraMotion, FlowCameraMotion):
+        counts["originals"][cls.__name__] = cls._align
+        monkeypatch.setattr(cls, "_align", memoised(cls._align))
+    counts["original"] = counts["originals"]["EccCameraMotion"]
     return counts
 
 

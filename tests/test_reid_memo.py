@@ -4,6 +4,7 @@ ECC alignment give: the byte-identity and regression tests rely on them to skip 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from mifkit.reid.extract import ReidExtractor
@@ -51,29 +52,36 @@ def test_reid_memo_is_exact_for_the_onnxruntime_backend(reid_memo, torch_one_thr
     assert reid_memo["misses"] == misses + 2 and not np.array_equal(changed[1], direct[1])
 
 
-def test_ecc_memo_is_exact(ecc_memo):
+@pytest.mark.parametrize("estimator", ["EccCameraMotion", "FlowCameraMotion"])
+def test_camera_memo_is_exact(ecc_memo, estimator):
     import cv2
 
-    from mifkit_plugins.camera import EccCameraMotion
+    import mifkit_plugins.camera as camera
     from tests.helpers import TUD_CAMPUS
 
     frames = [cv2.imread(str(TUD_CAMPUS / "img1" / f"{i:06d}.jpg")) for i in range(1, 7)]
-    frames.insert(3, np.zeros_like(frames[0]))  # a blank frame: ECC fails there and the count says so
+    frames.insert(3, np.zeros_like(frames[0]))  # a blank frame: the alignment fails there and the count says so
     boxes = np.array([[100.0, 100.0, 160.0, 260.0]])
+    cls = getattr(camera, estimator)
 
-    def run(align_with_memo: bool) -> tuple[list[np.ndarray], int]:
-        ecc = EccCameraMotion(min_correlation=0.7)
+    def run(align_with_memo: bool) -> tuple[list[np.ndarray], int, list]:
+        est = cls()
         if not align_with_memo:  # the original method, bypassing the patched one
-            ecc._align = ecc_memo["original"].__get__(ecc)
-        return [ecc.estimate(f, boxes) for f in frames], ecc.failures
+            est._align = ecc_memo["originals"][estimator].__get__(est)
+        warps, last = [], []
+        for f in frames:
+            warps.append(est.estimate(f, boxes))
+            last.append(sorted((k, v) for k, v in vars(est).items() if k.startswith("last_")))
+        return warps, est.failures, last
 
-    fresh, fresh_failures = run(False)
+    fresh, fresh_failures, fresh_last = run(False)
     misses = ecc_memo["misses"]
-    first, first_failures = run(True)
+    first, first_failures, first_last = run(True)
     hits = ecc_memo["hits"]
-    again, again_failures = run(True)
+    again, again_failures, again_last = run(True)
     assert ecc_memo["hits"] == hits + len(frames) - 1 and ecc_memo["misses"] <= misses + len(frames) - 1
     assert fresh_failures == first_failures == again_failures >= 1
+    assert fresh_last == first_last == again_last  # the diagnostics (correlation, inliers) are replayed too
     for a, b, c in zip(fresh, first, again):
         np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(a, c)
