@@ -147,7 +147,7 @@ def run_sequence(data: Path, seq: str, args: argparse.Namespace) -> dict | None:
         raw_rows.append(compare(raw, R, *size))
         replaced.append(guard.last_input is None or not np.array_equal(raw, A))
         if not args.quiet:
-            last = getattr(ecc, "last_correlation", None) if args.camera == "ecc" else ecc.last_inliers
+            last = ecc.last_correlation if isinstance(ecc, EccCameraMotion) else ecc.last_inliers
             cc = "  fail " if last is None else f"{last:6.3f}"
             print(f"{seq:16s} {frame_no:4d}  dt {m['dt']:6.2f}  dt_c {m['dt_c']:6.2f}  drot {m['drot']:6.3f}  "
                   f"epe {m['epe']:6.2f}  cc {cc}  {ms[-1]:6.1f} ms   "

@@ -84,7 +84,9 @@ class FrameToFrameMotion:
     """What every image-based estimator shares: the working image (grayscale, shrunk by `downscale`), the
     detection mask, the previous frame, the conversion of a working-image warp to full-resolution pixels,
     the optional `WarpGuard` and the `calls` / `failures` counts. A subclass aligns two working images
-    (`_align`, None on failure) and nothing else.
+    (`_align`, None on failure) and nothing else. `last_gain` is the evidence `_align` may leave for the
+    guard's stillness test by evidence (ECC measures it; None where an estimator does not), passed to the
+    guard with the warp.
     """
 
     def __init__(self, downscale: float | None = None, mask_boxes: bool = False,
@@ -199,6 +201,7 @@ class FrameToFrameMotion:
         """The warp from the previous working image to this one, in full-resolution pixels; None on failure
         (counted in `failures`). The masks are None or uint8 with 0 on the detections left out."""
         raise NotImplementedError
+
 
 class EccCameraMotion(FrameToFrameMotion):
     """Frame-to-frame camera motion by ECC; keeps the previous frame so each frame is aligned to the one before.
