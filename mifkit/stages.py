@@ -248,20 +248,29 @@ class RefinePolicy:
     min_refine_iou: float = 0.0  # ... and it overlaps the predicted box by at least this IoU
     kill_frames: int = 1  # a track ends after this many consecutive regressions scored below min_person_score
     box_weight: float = 1.0  # a trusted track's box = predicted + box_weight * (refined - predicted)
+    # Regress_and_Classify{D_t}: the unmatched detections are scored too, for the birth rule
+    vouch_score: float | None = None  # scored at least this: starts a track whatever its detector score
+    veto_score: float = 0.0  # scored below this: starts no track
+
+    @property
+    def classifies_births(self) -> bool:
+        return self.vouch_score is not None or self.veto_score > 0.0
 
 
 class RefineStage(Stage[P]):
     """Regress each track's predicted box onto the person in the new image and score it.
 
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
-    `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`); the
-    tracker reads them through `policy()`."""
+    `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`,
+    `vouch_score`, `veto_score`); the tracker reads them through `policy()`. `refine` is called on
+    the tracks' predicted boxes and, with a birth rule on, on the frame's unmatched detections."""
 
     kind = "refine"
     needs_images = True
 
     def refine(self, frame: Frame, track_boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(refined boxes (T, 4), person scores (T,) in [0, 1]) for the predicted `track_boxes` (T, 4)."""
+        """(refined boxes (T, 4), person scores (T,) in [0, 1]) for the boxes `track_boxes` (T, 4): the
+        tracks' predictions, or detections when the policy scores births."""
         raise NotImplementedError
 
     def policy(self) -> RefinePolicy:
@@ -271,7 +280,9 @@ class RefineStage(Stage[P]):
                             float(p.min_person_score if getattr(p, "trust_score", None) is None  # type: ignore[attr-defined]
                                   else p.trust_score),  # type: ignore[attr-defined]
                             float(getattr(p, "min_refine_iou", 0.0)), int(getattr(p, "kill_frames", 1)),
-                            float(getattr(p, "box_weight", 1.0)))
+                            float(getattr(p, "box_weight", 1.0)),
+                            None if getattr(p, "vouch_score", None) is None else float(p.vouch_score),  # type: ignore[attr-defined]
+                            float(getattr(p, "veto_score", 0.0)))
 
 
 class BlockingStage(Stage[P]):

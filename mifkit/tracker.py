@@ -356,7 +356,14 @@ class Tracker:
                 free = unmatched.nonzero()[0]  # a detection on a refined track's person starts nothing
                 covered = iou_matrix(dets.boxes[free], pred[refined]).max(axis=1) > policy.birth_iou
                 unmatched[free[covered]] = False
-            new = lifecycle.spawn(dets, unmatched.nonzero()[0], frame)
+            free = unmatched.nonzero()[0]
+            birth_dets = dets
+            if policy is not None and policy.classifies_births and len(free):
+                t10 = clock()
+                free, birth_dets = self._birth_scores(frame, dets, free)
+                t12 = clock()
+                timers["refine"] += t12 - t10
+            new = lifecycle.spawn(birth_dets, free, frame)
             if len(new):
                 t10 = clock()
                 cols = {"motion": motion.init_state(dets.boxes[new], frame)}
@@ -481,15 +488,7 @@ class Tracker:
         if not len(rows):
             self._low_ids, self._low_runs = self._low_ids[:0], self._low_runs[:0]
             return pred, _EMPTY_IDX, _EMPTY_IDX
-        boxes, person = self._refine.refine(frame, pred[rows])
-        boxes, person = np.asarray(boxes, dtype=np.float64), np.asarray(person, dtype=np.float64)
-        n = len(rows)
-        finite = np.isfinite(boxes).all() and np.isfinite(person).all()
-        if boxes.shape != (n, 4) or person.shape != (n,) or not finite:
-            from mifkit.errors import MifkitError
-
-            raise MifkitError(f"refine stage '{self._refine.name}' returned boxes {boxes.shape} and scores "
-                              f"{person.shape} for {n} tracks (expected finite ({n}, 4) and ({n},))", key="refine.use")
+        boxes, person = self._refined(frame, pred[rows], "tracks")
         # trusted: the box replaces the prediction; an untrusted box is dropped, the track keeps its
         # motion prediction (mift's behaviour where the head is unsure)
         good = (person >= policy.trust_score) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
@@ -511,6 +510,35 @@ class Tracker:
             boxes = pred[rows] + policy.box_weight * (boxes - pred[rows])
         pred[rows[good]] = boxes[good]
         return pred, rows[good], rows[low]
+
+    def _refined(self, frame: Frame, boxes: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+        """The refine stage's (boxes, person scores) for `boxes`, checked: a plugin's wrong shape is
+        one error line naming the stage, not an index error further down."""
+        out, person = self._refine.refine(frame, boxes)
+        out, person = np.asarray(out, dtype=np.float64), np.asarray(person, dtype=np.float64)
+        n = len(boxes)
+        if out.shape != (n, 4) or person.shape != (n,) or not (np.isfinite(out).all() and np.isfinite(person).all()):
+            from mifkit.errors import MifkitError
+
+            raise MifkitError(f"refine stage '{self._refine.name}' returned boxes {out.shape} and scores "
+                              f"{person.shape} for {n} {what} (expected finite ({n}, 4) and ({n},))", key="refine.use")
+        return out, person
+
+    def _birth_scores(self, frame: Frame, dets: Detections, free: np.ndarray) -> tuple[np.ndarray, Detections]:
+        """Regress_and_Classify{D_t} for the birth rule: (the free detections not vetoed, the frame's
+        detections with every vouched one's score raised to 1) for `lifecycle.spawn`."""
+        policy = self._refine_policy
+        assert policy is not None
+        _, person = self._refined(frame, dets.boxes[free], "detections")
+        keep = person >= policy.veto_score
+        free, person = free[keep], person[keep]
+        if policy.vouch_score is not None:
+            vouched = free[person >= policy.vouch_score]
+            if len(vouched):
+                scores = dets.scores.copy()
+                scores[vouched] = 1.0
+                dets = Detections(dets.boxes, scores)
+        return free, dets
 
     def _report(self, frame: Frame, view: TrackView | None, dets: Detections, raw: np.ndarray,
                 input_rows: np.ndarray | None, m_rows: np.ndarray, m_dets: np.ndarray,

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from helpers import ROOT, TUD_CAMPUS
+from mifkit.errors import MifkitError
 from mifkit.params import param
 from mifkit.plugins import build_registry, hookimpl
 from mifkit.refine.data import NEGATIVE, POSITIVE, AugmentConfig, JitterConfig, augment, footage, jitter, sequence_pairs
@@ -355,6 +356,50 @@ def test_kill_frames_ends_a_track_after_consecutive_low_scores():
     alternate = low + ["refine.params.kill_frames=2", "refine.params.max_lost=3"]
     assert len(track(alternate + ["refine.params.schedule=[0.1,0.9,0.1,0.9]"], lost)[0]._store) == 1
     assert len(track(alternate + ["refine.params.schedule=[0.9,0.1,0.1,0.9]"], lost[:6])[0]._store) == 0
+
+
+def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
+    """Regress_and_Classify{D_t}: vouch_score lets a detection below the birth score start a track,
+    veto_score keeps a sure one from starting one; a matched detection is never asked."""
+    registry = build_registry([_Plugin()])
+
+    def births(overrides, det_score):
+        tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                          overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *overrides])
+        ScriptedRefine.calls = []
+        out = [tracker.update(BOX, np.array([det_score])) for _ in range(4)]
+        return [len(t) for t in out], [len(c) for c in ScriptedRefine.calls]
+
+    refine = ["refine.use=scripted_test", "refine.params.trust_score=1"]  # no track box is trusted
+    assert births([], 0.3)[0] == [0, 0, 0, 0]  # 0.3 < min_birth_score: never born
+    assert births(refine, 0.3) == ([0, 0, 0, 0], [])  # no birth rule: detections are not scored
+    counts, calls = births(refine + ["refine.params.vouch_score=0.8"], 0.3)
+    assert counts == [0, 0, 1, 1]  # vouched in frame 1, then matched (confirmed by frame 3)
+    assert calls == [1, 1]  # frame 1 the free detection; frame 4 the confirmed track; frames 2-3 nothing free
+    assert births(refine + ["refine.params.vouch_score=0.95"], 0.3)[0] == [0, 0, 0, 0]  # 0.9 < 0.95
+    assert births(refine, 0.9)[0] == [0, 0, 1, 1]
+    assert births(refine + ["refine.params.veto_score=0.95"], 0.9)[0] == [0, 0, 0, 0]  # 0.9 < 0.95: vetoed
+    assert births(refine + ["refine.params.veto_score=0.5"], 0.9)[0] == [0, 0, 1, 1]
+
+
+def test_a_refine_stage_scoring_detections_with_a_wrong_shape_is_one_error():
+    class Short(ScriptedRefine):
+        name = "short_test"
+
+        def refine(self, frame, track_boxes):
+            boxes, person = super().refine(frame, track_boxes)
+            return boxes, person[:0]
+
+    class Plugin:
+        @hookimpl
+        def register_stages(self):
+            return [Short]
+
+    tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=build_registry([Plugin()]),
+                      overrides=["refine.use=short_test", "refine.params.veto_score=0.5"])
+    with pytest.raises(MifkitError, match=r"refine stage 'short_test' returned boxes \(1, 4\) and scores \(0,\) "
+                                          r"for 1 detections"):
+        tracker.update(BOX, np.array([0.9]))
 
 
 def test_refine_none_is_the_default_and_listed_last():

@@ -6,7 +6,8 @@ says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a 
 (image + boxes in, refined boxes + person scores out; docs/stages.md gives the contract).
 
 The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
-rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, and `box_weight`) are read by
+rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, `box_weight`, and the birth
+rule `vouch_score` and `veto_score`) are read by
 the tracker, not the stage: what to do with a low score or a refined box is the frame loop's
 business (mifkit/tracker.py, docs/paper.md).
 """
@@ -63,6 +64,13 @@ class RefinePolicyParams:
                                 "min_person_score, the last one matched by no detection (1: Tracktor's rule)", ge=1)
     box_weight: float = param(1.0, "a trusted track's box moves this fraction of the way from its prediction to "
                                    "the refined box (1: all the way, Tracktor; less for a head whose boxes are loose)",
+                              ge=0.0, le=1.0)
+    vouch_score: float | None = param(None, "Regress_and_Classify{D_t}: an unmatched detection the stage scores at "
+                                            "least this starts a track whatever its detector score (it counts as a "
+                                            "score-1 detection for the lifecycle's birth rule); null: the detector's "
+                                            "score alone decides", ge=0.0, le=1.0)
+    veto_score: float = param(0.0, "an unmatched detection the stage scores below this starts no track (Tracktor's "
+                                   "births from the classifier's score, sigma_detection 0.5); 0: no veto",
                               ge=0.0, le=1.0)
 
 

@@ -1,0 +1,176 @@
+"""Cross-validated choice of mift_refine's policy, by fold of sequences (docs/results.md, "Refine").
+
+    python benchmarks/refine_cv.py --data DIR --heads HEADS --out OUT [--camera-motion CM] \
+        [--policies a,b] [--report]
+
+DIR holds the image sequences with gt; HEADS holds `foldK.pt`, the head of `mifkit refine train`
+that held fold K out (`--folds` below, the same string as the training command's). Every sequence
+is tracked with its own fold's head, by mift.yaml (the reference) and by mift_refine.yaml with each
+policy of GRID. For held-out fold K the policy is the one with the best score on the other folds'
+sequences, and its figures are reported on fold K only. Score against mift, per training sequence:
+fewest sequences where MOTA or IDF1 falls, then most where MOTA rises with IDF1 not falling, then
+the MOTA gain and then the IDF1 gain of the summed counts; ties go to the shipped policy, then to
+grid order.
+
+OSNet features depend only on the frame and a detection's box, which no policy changes (and the
+extractor gives the same bytes for a crop alone or in a batch), so each crop is embedded once per
+process: the ReID stage's `embed` is wrapped by a table keyed by (sequence, frame, box). The flow
+warps are read from the camera-motion folder after the first run. A policy's evaluation is written
+to OUT/<policy>.json and not recomputed when it exists, so two processes given disjoint
+`--policies` share one OUT; `--report` then reads them all and writes OUT/cv.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import mifkit_plugins.reid as reid
+from mifkit.config import resolve_pipeline
+from mifkit.evaluation import evaluate, write_json
+from mifkit.io.atomic import atomic_write_text
+from mifkit.io.mot import find_sequences, write_results
+from mifkit.io.paths import safe_output_path
+from mifkit.plugins import build_registry
+from mifkit.runner import RunOptions, track_sequence
+from mifkit.stages import Embeddings
+
+ROOT = Path(__file__).resolve().parents[1]
+FOLDS = "TUD-Campus,TUD-Stadtmitte;ADL-Rundle-6;MOT16-02-30,MOT16-04-30,MOT16-05-30,MOT16-09-30;" \
+        "MOT16-10-30,MOT16-11-30,MOT16-13-30"
+
+# refine.params of each policy: four track policies, each with and without the birth rule on the
+# head's score of the unmatched detections (Regress_and_Classify{D_t}), fixed before any run
+SHIPPED = "carry_t0.9"
+TRACK_POLICIES: dict[str, dict[str, object]] = {
+    "carry_t0.9": {},  # pipelines/mift_refine.yaml as shipped on 2026-12-21
+    "carry_t0.9_end": {"min_person_score": 0.5, "kill_frames": 1, "max_lost": 2},
+    "carry_t0.7": {"trust_score": 0.7},
+    "nocarry_w0.7": {"update_unmatched": False, "trust_score": 0.0, "box_weight": 0.7},
+}
+BIRTH_RULES: dict[str, dict[str, object]] = {
+    "": {},
+    "_vouch0.9": {"vouch_score": 0.9},
+    "_vouch0.95": {"vouch_score": 0.95},
+    "_vouch0.98": {"vouch_score": 0.98},
+    "_veto0.3": {"veto_score": 0.3},
+    "_veto0.5": {"veto_score": 0.5},
+    "_vouch0.95_veto0.5": {"vouch_score": 0.95, "veto_score": 0.5},
+}
+GRID = {t + b: {**tp, **bp} for t, tp in TRACK_POLICIES.items() for b, bp in BIRTH_RULES.items()}
+
+
+def install_embedding_table() -> None:
+    table: dict[tuple, tuple] = {}
+    compute = reid._ExtractorReID.embed
+
+    def embed(self, frame, detections):
+        keys = [(frame.sequence.name, frame.index, b.tobytes()) for b in np.ascontiguousarray(detections.boxes)]
+        todo = [i for i, k in enumerate(keys) if k not in table]
+        if todo:
+            from mifkit.stages import Detections
+
+            e = compute(self, frame, Detections(detections.boxes[todo], detections.scores[todo]))
+            for j, i in enumerate(todo):
+                table[keys[i]] = (e.features[j].copy(), None if e.visibility is None else e.visibility[j].copy())
+            self.crops -= len(todo)
+        self.crops += len(keys)
+        rows = [table[k] for k in keys]
+        feats = np.stack([r[0] for r in rows]) if rows else np.zeros((0, 512), np.float32)
+        vis = None if not rows or rows[0][1] is None else np.stack([r[1] for r in rows])
+        return Embeddings(feats, vis)
+
+    reid._ExtractorReID.embed = embed
+
+
+def combined(res: dict, seqs: list[str]) -> tuple[float, float]:
+    """MOTA and IDF1 (%) of the summed counts of `seqs`."""
+    c = {k: sum(res[s][k] for s in seqs) for k in ("FN", "FP", "IDSW", "GT_Dets", "IDTP", "IDFP", "IDFN")}
+    mota = 100.0 * (1.0 - (c["FN"] + c["FP"] + c["IDSW"]) / max(c["GT_Dets"], 1))
+    idf1 = 100.0 * 2 * c["IDTP"] / max(2 * c["IDTP"] + c["IDFP"] + c["IDFN"], 1)
+    return mota, idf1
+
+
+def score(run: dict, ref: dict, seqs: list[str]) -> tuple:
+    falls = sum(run[s]["MOTA"] < ref[s]["MOTA"] or run[s]["IDF1"] < ref[s]["IDF1"] for s in seqs)
+    rises = sum(run[s]["MOTA"] > ref[s]["MOTA"] and run[s]["IDF1"] >= ref[s]["IDF1"] for s in seqs)
+    (m, i), (m0, i0) = combined(run, seqs), combined(ref, seqs)
+    return -falls, rises, round(m - m0, 6), round(i - i0, 6)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--heads", type=Path, required=True, help="folder of foldK.pt")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--folds", default=FOLDS)
+    ap.add_argument("--camera-motion", type=Path, default=None, help="camera-motion cache folder (as mifkit run)")
+    ap.add_argument("--policies", default=None, help="comma-separated subset of the grid (default: all)")
+    ap.add_argument("--report", action="store_true", help="only choose and report from OUT's evaluations")
+    args = ap.parse_args()
+    folds = [f.split(",") for f in args.folds.split(";")]
+    fold_of = {s: k for k, fold in enumerate(folds, 1) for s in fold}
+    seq_dirs = [d for d in find_sequences(args.data) if d.name in fold_of]
+    names = [d.name for d in seq_dirs]
+
+    if not args.report:
+        grid = GRID if args.policies is None else {n: GRID[n] for n in args.policies.split(",")}
+        install_embedding_table()
+        registry = build_registry()
+        options = RunOptions(camera_motion_dir=args.camera_motion, progress=False)
+
+        def run_policy(name: str, pipeline: str, params: dict | None) -> None:
+            if (args.out / f"{name}.json").exists():
+                return
+            out = args.out / name
+            for d in seq_dirs:
+                overrides = [] if params is None else \
+                    [f"refine.params.weights={args.heads / f'fold{fold_of[d.name]}.pt'}"] + \
+                    [f"refine.params.{k}={json.dumps(v)}" for k, v in params.items()]
+                pipe = resolve_pipeline(str(ROOT / "pipelines" / pipeline), registry,
+                                        ["reid.params.ort_threads=1", *overrides])
+                r = track_sequence(d, pipe, registry, options)
+                write_results(safe_output_path(out, r.name, ".txt"), r.rows)
+            res = evaluate(out, args.data, sequences=names)
+            write_json(res, args.out / f"{name}.json")
+            print(f"{name}: MOTA {res['COMBINED']['MOTA']:.2f} IDF1 {res['COMBINED']['IDF1']:.2f}", flush=True)
+
+        run_policy("mift", "mift.yaml", None)
+        for name, params in grid.items():
+            run_policy(name, "mift_refine.yaml", params)
+        return
+
+    ref = json.loads((args.out / "mift.json").read_text())
+    runs = {n: json.loads((args.out / f"{n}.json").read_text()) for n in GRID if (args.out / f"{n}.json").exists()}
+    order = list(runs)
+
+    def best(train: list[str]) -> str:
+        return max(order, key=lambda n: (score(runs[n], ref, train), n == SHIPPED, -order.index(n)))
+
+    report: dict = {"policies": len(runs), "chosen_on_all": best(names), "held_out": {}}
+    for k, fold in enumerate(folds, 1):
+        name = best([s for s in names if s not in fold])
+        for s in fold:
+            r, m = runs[name][s], ref[s]
+            report["held_out"][s] = {"fold": k, "policy": name, **{f"{key}_mift": m[key] for key in
+                                     ("MOTA", "IDF1", "HOTA", "FP", "FN", "IDSW")},
+                                     **{key: r[key] for key in ("MOTA", "IDF1", "HOTA", "FP", "FN", "IDSW")}}
+            ok = r["MOTA"] > m["MOTA"] and r["IDF1"] >= m["IDF1"]
+            print(f"{s:15s} fold {k} {name:28s} MOTA {m['MOTA']:6.2f} -> {r['MOTA']:6.2f}  IDF1 {m['IDF1']:6.2f} -> "
+                  f"{r['IDF1']:6.2f}  FP {m['FP']}/{r['FP']} FN {m['FN']}/{r['FN']} IDSW {m['IDSW']}/{r['IDSW']}"
+                  f"{'  goal' if ok else ''}")
+    held = {s: runs[v["policy"]][s] for s, v in report["held_out"].items()}
+    (hm, hi), (m0, i0) = combined(held, names), combined(ref, names)
+    report["all_held_out"] = {"MOTA": hm, "IDF1": hi, "MOTA_mift": m0, "IDF1_mift": i0}
+    print(f"all {len(names)} held out: MOTA {m0:.2f} -> {hm:.2f}, IDF1 {i0:.2f} -> {hi:.2f}; goal on "
+          f"{sum(held[s]['MOTA'] > ref[s]['MOTA'] and held[s]['IDF1'] >= ref[s]['IDF1'] for s in names)} of {len(names)}")
+    c = report["chosen_on_all"]
+    print(f"chosen on all ten (in-sample): {c}, score {score(runs[c], ref, names)}, MOTA/IDF1 "
+          f"{combined(runs[c], names)[0]:.2f} / {combined(runs[c], names)[1]:.2f}")
+    atomic_write_text(args.out / "cv.json", json.dumps(report, indent=2, sort_keys=True) + "\n")
+
+
+if __name__ == "__main__":
+    main()
