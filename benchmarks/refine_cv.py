@@ -41,8 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 FOLDS = "TUD-Campus,TUD-Stadtmitte;ADL-Rundle-6;MOT16-02-30,MOT16-04-30,MOT16-05-30,MOT16-09-30;" \
         "MOT16-10-30,MOT16-11-30,MOT16-13-30"
 
-# refine.params of each policy: four track policies, each with and without the birth rule on the
-# head's score of the unmatched detections (Regress_and_Classify{D_t}), fixed before any run
+# refine.params of each policy: four track policies, each with and without a birth rule on the
+# head's score of the unmatched detections (Regress_and_Classify{D_t})
 SHIPPED = "carry_t0.9"
 TRACK_POLICIES: dict[str, dict[str, object]] = {
     "carry_t0.9": {},  # pipelines/mift_refine.yaml as shipped on 2026-12-21
@@ -50,14 +50,17 @@ TRACK_POLICIES: dict[str, dict[str, object]] = {
     "carry_t0.7": {"trust_score": 0.7},
     "nocarry_w0.7": {"update_unmatched": False, "trust_score": 0.0, "box_weight": 0.7},
 }
+# The first seven birth rules were run first, with no duplicate test (vouch_max_iou 1); the
+# `_dupN` rules were added after their results showed vouched births duplicating tracked people
 BIRTH_RULES: dict[str, dict[str, object]] = {
     "": {},
-    "_vouch0.9": {"vouch_score": 0.9},
-    "_vouch0.95": {"vouch_score": 0.95},
-    "_vouch0.98": {"vouch_score": 0.98},
+    "_vouch0.9": {"vouch_score": 0.9, "vouch_max_iou": 1.0},
+    "_vouch0.95": {"vouch_score": 0.95, "vouch_max_iou": 1.0},
+    "_vouch0.98": {"vouch_score": 0.98, "vouch_max_iou": 1.0},
     "_veto0.3": {"veto_score": 0.3},
     "_veto0.5": {"veto_score": 0.5},
-    "_vouch0.95_veto0.5": {"vouch_score": 0.95, "veto_score": 0.5},
+    "_vouch0.95_veto0.5": {"vouch_score": 0.95, "vouch_max_iou": 1.0, "veto_score": 0.5},
+    **{f"_vouch{v}_dup{d}": {"vouch_score": v, "vouch_max_iou": d} for v in (0.9, 0.95, 0.98) for d in (0.1, 0.3)},
 }
 GRID = {t + b: {**tp, **bp} for t, tp in TRACK_POLICIES.items() for b, bp in BIRTH_RULES.items()}
 
@@ -164,8 +167,9 @@ def main() -> None:
     held = {s: runs[v["policy"]][s] for s, v in report["held_out"].items()}
     (hm, hi), (m0, i0) = combined(held, names), combined(ref, names)
     report["all_held_out"] = {"MOTA": hm, "IDF1": hi, "MOTA_mift": m0, "IDF1_mift": i0}
-    print(f"all {len(names)} held out: MOTA {m0:.2f} -> {hm:.2f}, IDF1 {i0:.2f} -> {hi:.2f}; goal on "
-          f"{sum(held[s]['MOTA'] > ref[s]['MOTA'] and held[s]['IDF1'] >= ref[s]['IDF1'] for s in names)} of {len(names)}")
+    met = sum(held[s]["MOTA"] > ref[s]["MOTA"] and held[s]["IDF1"] >= ref[s]["IDF1"] for s in names)
+    print(f"all {len(names)} held out: MOTA {m0:.2f} -> {hm:.2f}, IDF1 {i0:.2f} -> {hi:.2f}; "
+          f"goal on {met} of {len(names)}")
     c = report["chosen_on_all"]
     print(f"chosen on all ten (in-sample): {c}, score {score(runs[c], ref, names)}, MOTA/IDF1 "
           f"{combined(runs[c], names)[0]:.2f} / {combined(runs[c], names)[1]:.2f}")

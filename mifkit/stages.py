@@ -249,7 +249,8 @@ class RefinePolicy:
     kill_frames: int = 1  # a track ends after this many consecutive regressions scored below min_person_score
     box_weight: float = 1.0  # a trusted track's box = predicted + box_weight * (refined - predicted)
     # Regress_and_Classify{D_t}: the unmatched detections are scored too, for the birth rule
-    vouch_score: float | None = None  # scored at least this: starts a track whatever its detector score
+    vouch_score: float | None = None  # scored at least this: starts a track whatever its detector score,
+    vouch_max_iou: float = 0.3  # ... unless it overlaps a track's or a stronger detection's box by more
     veto_score: float = 0.0  # scored below this: starts no track
 
     @property
@@ -262,7 +263,7 @@ class RefineStage(Stage[P]):
 
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
     `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`,
-    `vouch_score`, `veto_score`); the tracker reads them through `policy()`. `refine` is called on
+    `vouch_score`, `vouch_max_iou`, `veto_score`); the tracker reads them through `policy()`. `refine` is called on
     the tracks' predicted boxes and, with a birth rule on, on the frame's unmatched detections."""
 
     kind = "refine"
@@ -282,6 +283,7 @@ class RefineStage(Stage[P]):
                             float(getattr(p, "min_refine_iou", 0.0)), int(getattr(p, "kill_frames", 1)),
                             float(getattr(p, "box_weight", 1.0)),
                             None if getattr(p, "vouch_score", None) is None else float(p.vouch_score),  # type: ignore[attr-defined]
+                            float(getattr(p, "vouch_max_iou", 0.3)),
                             float(getattr(p, "veto_score", 0.0)))
 
 

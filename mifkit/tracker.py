@@ -360,7 +360,7 @@ class Tracker:
             birth_dets = dets
             if policy is not None and policy.classifies_births and len(free):
                 t10 = clock()
-                free, birth_dets = self._birth_scores(frame, dets, free)
+                free, birth_dets = self._birth_scores(frame, dets, free, pred)
                 t12 = clock()
                 timers["refine"] += t12 - t10
             new = lifecycle.spawn(birth_dets, free, frame)
@@ -524,16 +524,29 @@ class Tracker:
                               f"{person.shape} for {n} {what} (expected finite ({n}, 4) and ({n},))", key="refine.use")
         return out, person
 
-    def _birth_scores(self, frame: Frame, dets: Detections, free: np.ndarray) -> tuple[np.ndarray, Detections]:
+    def _birth_scores(self, frame: Frame, dets: Detections, free: np.ndarray,
+                      track_boxes: np.ndarray) -> tuple[np.ndarray, Detections]:
         """Regress_and_Classify{D_t} for the birth rule: (the free detections not vetoed, the frame's
-        detections with every vouched one's score raised to 1) for `lifecycle.spawn`."""
+        detections with every vouched one's score raised to 1) for `lifecycle.spawn`. `track_boxes`:
+        the boxes association saw (predicted or refined): a vouched box overlapping one of them, or a
+        higher-scored detection of the frame, by more than `vouch_max_iou` is a duplicate."""
         policy = self._refine_policy
         assert policy is not None
         _, person = self._refined(frame, dets.boxes[free], "detections")
         keep = person >= policy.veto_score
         free, person = free[keep], person[keep]
         if policy.vouch_score is not None:
-            vouched = free[person >= policy.vouch_score]
+            sure = person >= policy.vouch_score
+            if policy.vouch_max_iou < 1.0 and sure.any():
+                # a duplicate of a tracked person, or of a person a stronger box of this frame shows
+                cand = free[sure]
+                over = iou_matrix(dets.boxes[cand], dets.boxes)
+                over[dets.scores[None, :] <= dets.scores[cand][:, None]] = 0.0
+                worst = over.max(axis=1)
+                if len(track_boxes):
+                    worst = np.maximum(worst, iou_matrix(dets.boxes[cand], track_boxes).max(axis=1))
+                sure[sure] = worst <= policy.vouch_max_iou
+            vouched = free[sure]
             if len(vouched):
                 scores = dets.scores.copy()
                 scores[vouched] = 1.0

@@ -380,6 +380,33 @@ def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
     assert births(refine, 0.9)[0] == [0, 0, 1, 1]
     assert births(refine + ["refine.params.veto_score=0.95"], 0.9)[0] == [0, 0, 0, 0]  # 0.9 < 0.95: vetoed
     assert births(refine + ["refine.params.veto_score=0.5"], 0.9)[0] == [0, 0, 1, 1]
+    # a weak second box on a tracked person (IoU 0.5 with the track) is not vouched for: no duplicate
+    tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                      overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
+                                 "refine.params.vouch_score=0.8"])
+    second = BOX + [0.0, 33.3, 0.0, 33.3]  # IoU(BOX, second) = 66.7 / 133.3 = 0.5
+    for _ in range(3):
+        tracker.update(BOX, np.array([0.9]))
+    tracker.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
+    assert len(tracker._store) == 1
+    loose = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                    overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
+                               "refine.params.vouch_score=0.8", "refine.params.vouch_max_iou=1"])
+    for _ in range(3):
+        loose.update(BOX, np.array([0.9]))
+    loose.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
+    assert len(loose._store) == 2
+    # ... nor one beside a stronger box of the same frame (no track yet: both would be born)
+    fresh = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                    overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
+                               "refine.params.vouch_score=0.8"])
+    fresh.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
+    assert len(fresh._store) == 1
+    apart = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                    overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
+                               "refine.params.vouch_score=0.8"])
+    apart.update(np.vstack([BOX, BOX + [300.0, 0, 300.0, 0]]), np.array([0.9, 0.3]))
+    assert len(apart._store) == 2
 
 
 def test_a_refine_stage_scoring_detections_with_a_wrong_shape_is_one_error():

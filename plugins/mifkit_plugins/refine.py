@@ -7,7 +7,7 @@ says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a 
 
 The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
 rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, `box_weight`, and the birth
-rule `vouch_score` and `veto_score`) are read by
+rule `vouch_score`, `vouch_max_iou` and `veto_score`) are read by
 the tracker, not the stage: what to do with a low score or a refined box is the frame loop's
 business (mifkit/tracker.py, docs/paper.md).
 """
@@ -69,6 +69,10 @@ class RefinePolicyParams:
                                             "least this starts a track whatever its detector score (it counts as a "
                                             "score-1 detection for the lifecycle's birth rule); null: the detector's "
                                             "score alone decides", ge=0.0, le=1.0)
+    vouch_max_iou: float = param(0.3, "... unless it overlaps a track's box (predicted or refined) or a "
+                                      "higher-scored detection of the frame by more than this IoU: the "
+                                      "detector's weak second box on a person is not a new person; 1: no such "
+                                      "test", ge=0.0, le=1.0)
     veto_score: float = param(0.0, "an unmatched detection the stage scores below this starts no track (Tracktor's "
                                    "births from the classifier's score, sigma_detection 0.5); 0: no veto",
                               ge=0.0, le=1.0)
