@@ -333,14 +333,19 @@ class Tracker:
             motion.update(mstate, m_rows, dets.boxes[m_dets], frame)
             store.core["hits"][m_rows] += 1
             store.core["time_since_update"][m_rows] = 0
+            if policy is not None:
+                store.core["carried"][m_rows] = 0
         ended = _EMPTY_IDX
         if len(refined) or len(doubtful):
             ended = doubtful[~np.isin(doubtful, m_rows)]  # a detection match overrules the classifier
             if policy is not None and policy.update_unmatched:
                 carried = refined[~np.isin(refined, m_rows)]  # Tracktor: the regressed box is the position
+                if policy.max_carry is not None and len(carried):
+                    carried = carried[store.core["carried"][carried] < policy.max_carry]
                 if len(carried):
                     motion.update(mstate, carried, pred[carried], frame)
                     store.core["time_since_update"][carried] = 0
+                    store.core["carried"][carried] += 1
         t8 = clock()
         timers["motion"] += t8 - t7
         if emb is not None and len(m_rows):

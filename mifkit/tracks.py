@@ -10,7 +10,8 @@ import numpy as np
 
 from mifkit.stages import TrackColumns, TrackView
 
-CORE = ("ids", "hits", "age", "time_since_update", "start_frame")
+# carried: consecutive frames a refine stage carried the track on its refined box, without a detection
+CORE = ("ids", "hits", "age", "time_since_update", "start_frame", "carried")
 
 
 class TrackStore:
@@ -37,6 +38,7 @@ class TrackStore:
             "age": np.ones(count, dtype=np.int64),
             "time_since_update": np.zeros(count, dtype=np.int64),
             "start_frame": np.full(count, frame, dtype=np.int64),
+            "carried": np.zeros(count, dtype=np.int64),
         }
         self.next_id += count
         n_old = len(self)

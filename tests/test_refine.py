@@ -286,6 +286,12 @@ def test_refined_box_carries_a_missed_track_and_is_its_new_position():
     assert 1.0 < out[5].boxes[0, 0] - out[3].boxes[0, 0] < 4.0
     _, only_assoc = track(["refine.use=scripted_test", "refine.params.update_unmatched=false"], frames)
     assert [len(t) for t in only_assoc] == [0, 0, 1, 0, 0, 0]
+    _, bounded = track(["refine.use=scripted_test", "refine.params.max_carry=2"], frames)
+    assert [len(t) for t in bounded] == [0, 0, 1, 1, 1, 0]  # carried twice, then it keeps its prediction
+    # a detection resets the count: carried in frames 4-5, matched in 6, carried again in 7-8
+    again = [BOX] * 3 + [np.zeros((0, 4))] * 2 + [BOX + [4.0, 0, 4.0, 0]] + [np.zeros((0, 4))] * 3
+    _, reset = track(["refine.use=scripted_test", "refine.params.max_carry=2"], again)
+    assert [len(t) for t in reset] == [0, 0, 1, 1, 1, 1, 1, 1, 0]
 
 
 def test_low_person_score_ends_an_unmatched_track_but_not_a_matched_one():

@@ -7,7 +7,7 @@ says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a 
 
 The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
 rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, `box_weight`, and the birth
-rule `vouch_score`, `vouch_max_iou` and `veto_score`) are read by
+rule `vouch_score`, `vouch_max_iou` and `veto_score`, and `max_carry`) are read by
 the tracker, not the stage: what to do with a low score or a refined box is the frame loop's
 business (mifkit/tracker.py, docs/paper.md).
 """
@@ -73,6 +73,10 @@ class RefinePolicyParams:
                                       "higher-scored detection of the frame by more than this IoU: the "
                                       "detector's weak second box on a person is not a new person; 1: no such "
                                       "test", ge=0.0, le=1.0)
+    max_carry: int | None = param(None, "with update_unmatched: a track is carried on its refined box for at most "
+                                        "this many consecutive frames without a detection, then keeps its motion "
+                                        "prediction and ages (null: for as long as its box is trusted, Tracktor)",
+                                  ge=1)
     veto_score: float = param(0.0, "an unmatched detection the stage scores below this starts no track (Tracktor's "
                                    "births from the classifier's score, sigma_detection 0.5); 0: no veto",
                               ge=0.0, le=1.0)
