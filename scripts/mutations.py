@@ -1,11 +1,12 @@
-"""Apply 14 hand-made plausible bugs, one at a time, to a copy of the repo and check the tests catch each.
+"""Apply 20 hand-made plausible bugs, one at a time, to a copy of the repo and check the tests catch each.
 
-    .venv/bin/python scripts/mutations.py            # all 14, prints a table
+    .venv/bin/python scripts/mutations.py            # all 20, prints a table
     .venv/bin/python scripts/mutations.py 3 7        # some of them (by number)
 
-The first eight are the bugs of issue 15 that once passed the whole suite; the last six are further
-one-token bugs in the same modules. Each mutation is an exact text replacement that must match
-once (else the row says `not applied`: the code moved, update the mutation). The working tree is
+The first eight are the bugs of issue 15 that once passed the whole suite; the next six are further
+one-token bugs in the same modules; the last six are in the tracker's use of a refine stage (issue
+14). Each mutation is an exact text replacement that must match once (else the row says `not
+applied`: the code moved, update the mutation). The working tree is
 never touched: the repo (tracked and untracked files, as `git ls-files` sees them) is copied to a
 temporary folder, and the relevant tests run there with that copy first on the import path.
 Exit status 1 when a mutation survives or does not apply.
@@ -32,7 +33,9 @@ MIFT = "plugins/mifkit_plugins/association_appearance.py"
 MIF = "plugins/mifkit_plugins/association.py"
 ATOMIC = "mifkit/io/atomic.py"
 GEOMETRY = "mifkit/geometry.py"
+TRACKER = "mifkit/tracker.py"
 BOUNDARIES = "tests/test_boundaries.py"
+REFINE_TESTS = "tests/test_refine.py"
 ATOMIC_TESTS = "tests/test_atomic.py"
 
 
@@ -85,6 +88,22 @@ MUTATIONS = [
              "time_since_update[problem.candidates.track_idx]", (BOUNDARIES, "tests/test_appearance_association.py")),
     Mutation("mif: Mahalanobis gate <= -> <", MIF, "allowed &= (md <= gate) | ", "allowed &= (md < gate) | ",
              (BOUNDARIES, "tests/test_association_mif.py")),
+    # --- the tracker's refine policy (births scored by the head, carrying)
+    Mutation("refine: vouch at the score (>= -> >)", TRACKER, "sure = person >= policy.vouch_score",
+             "sure = person > policy.vouch_score", (REFINE_TESTS,)),
+    Mutation("refine: veto at the score (>= -> >)", TRACKER, "keep = person >= policy.veto_score",
+             "keep = person > policy.veto_score", (REFINE_TESTS,)),
+    Mutation("refine: duplicate test at vouch_max_iou (<= -> <)", TRACKER,
+             "sure[sure] = worst <= policy.vouch_max_iou", "sure[sure] = worst < policy.vouch_max_iou",
+             (REFINE_TESTS,)),
+    Mutation("refine: duplicates of the frame's stronger boxes not tested", TRACKER,
+             "                worst = over.max(axis=1)\n", "                worst = np.zeros(len(cand))\n",
+             (REFINE_TESTS,)),
+    Mutation("refine: max_carry off by one (< -> <=)", TRACKER,
+             'store.core["carried"][carried] < policy.max_carry', 'store.core["carried"][carried] <= policy.max_carry',
+             (REFINE_TESTS,)),
+    Mutation("refine: a detection match does not reset the carry count", TRACKER,
+             '                store.core["carried"][m_rows] = 0\n', "                pass\n", (REFINE_TESTS,)),
 ]
 
 

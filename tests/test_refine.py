@@ -383,9 +383,11 @@ def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
     assert counts == [0, 0, 1, 1]  # vouched in frame 1, then matched (confirmed by frame 3)
     assert calls == [1, 1]  # frame 1 the free detection; frame 4 the confirmed track; frames 2-3 nothing free
     assert births(refine + ["refine.params.vouch_score=0.95"], 0.3)[0] == [0, 0, 0, 0]  # 0.9 < 0.95
+    assert births(refine + ["refine.params.vouch_score=0.9"], 0.3)[0] == [0, 0, 1, 1]  # at the score: vouched
     assert births(refine, 0.9)[0] == [0, 0, 1, 1]
     assert births(refine + ["refine.params.veto_score=0.95"], 0.9)[0] == [0, 0, 0, 0]  # 0.9 < 0.95: vetoed
     assert births(refine + ["refine.params.veto_score=0.5"], 0.9)[0] == [0, 0, 1, 1]
+    assert births(refine + ["refine.params.veto_score=0.9"], 0.9)[0] == [0, 0, 1, 1]  # at the score: not vetoed
     # a weak second box on a tracked person (IoU 0.5 with the track) is not vouched for: no duplicate
     tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
                       overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
@@ -402,6 +404,11 @@ def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
         loose.update(BOX, np.array([0.9]))
     loose.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
     assert len(loose._store) == 2
+    at = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                 overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
+                            "refine.params.vouch_score=0.8", "refine.params.vouch_max_iou=0.6"])
+    at.update(np.vstack([BOX, BOX + [10.0, 0, 10.0, 0]]), np.array([0.9, 0.3]))
+    assert len(at._store) == 2  # IoU 3000 / 5000 = 0.6 with the stronger box is not above vouch_max_iou 0.6
     # ... nor one beside a stronger box of the same frame (no track yet: both would be born)
     fresh = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
                     overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
