@@ -63,9 +63,14 @@ BIRTH_RULES: dict[str, dict[str, object]] = {
     **{f"_vouch{v}_dup{d}": {"vouch_score": v, "vouch_max_iou": d} for v in (0.9, 0.95, 0.98) for d in (0.1, 0.3)},
 }
 GRID = {t + b: {**tp, **bp} for t, tp in TRACK_POLICIES.items() for b, bp in BIRTH_RULES.items()}
-# added last, after the two policies below were the best of the grid: a bound on carrying
+# added after the two policies below were the best of the grid: a bound on carrying
 GRID.update({f"{n}_mc{c}": {**GRID[n], "max_carry": c} for n in ("carry_t0.9", "carry_t0.9_vouch0.98_dup0.1")
              for c in (2, 5, 10)})
+# added last, after the all-ten choice landed on the grid's edge (2): the bound crossed with every vouch
+# level of the duplicate test 0.1, down to 1
+GRID.update({f"{n}_mc{c}": {**GRID[n], "max_carry": c}
+             for n in ("carry_t0.9", *(f"carry_t0.9_vouch{v}_dup0.1" for v in (0.9, 0.95, 0.98)))
+             for c in (1, 2, 5) if f"{n}_mc{c}" not in GRID})
 
 
 def install_embedding_table() -> None:
