@@ -44,6 +44,13 @@ FOLDS = "TUD-Campus,TUD-Stadtmitte;ADL-Rundle-6;MOT16-02-30,MOT16-04-30,MOT16-05
 # refine.params of each policy: four track policies, each with and without a birth rule on the
 # head's score of the unmatched detections (Regress_and_Classify{D_t})
 SHIPPED = "carry_t0.9"
+# Every policy is this plus its own keys, whatever pipelines/mift_refine.yaml ships now: the policy of
+# 2026-12-21, with every key the grid varies at the value that turns its rule off
+BASE: dict[str, object] = {
+    "min_person_score": 0.0, "trust_score": 0.9, "min_refine_iou": 0.0, "kill_frames": 1, "box_weight": 1.0,
+    "birth_iou": 0.3, "update_unmatched": True, "max_lost": 0,
+    "vouch_score": None, "vouch_max_iou": 1.0, "veto_score": 0.0, "max_carry": None,
+}
 TRACK_POLICIES: dict[str, dict[str, object]] = {
     "carry_t0.9": {},  # pipelines/mift_refine.yaml as shipped on 2026-12-21
     "carry_t0.9_end": {"min_person_score": 0.5, "kill_frames": 1, "max_lost": 2},
@@ -139,7 +146,7 @@ def main() -> None:
             for d in seq_dirs:
                 overrides = [] if params is None else \
                     [f"refine.params.weights={args.heads / f'fold{fold_of[d.name]}.pt'}"] + \
-                    [f"refine.params.{k}={json.dumps(v)}" for k, v in params.items()]
+                    [f"refine.params.{k}={json.dumps(v)}" for k, v in {**BASE, **params}.items()]
                 pipe = resolve_pipeline(str(ROOT / "pipelines" / pipeline), registry,
                                         ["reid.params.ort_threads=1", *overrides])
                 r = track_sequence(d, pipe, registry, options)
