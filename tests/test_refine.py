@@ -368,15 +368,25 @@ def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
     """Regress_and_Classify{D_t}: vouch_score lets a detection below the birth score start a track,
     veto_score keeps a sure one from starting one; a matched detection is never asked."""
     registry = build_registry([_Plugin()])
+    refine = ["refine.use=scripted_test", "refine.params.trust_score=1"]  # no track box is trusted
+
+    def tracker(overrides):
+        return Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
+                       overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *overrides])
 
     def births(overrides, det_score):
-        tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
-                          overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *overrides])
+        t = tracker(overrides)
         ScriptedRefine.calls = []
-        out = [tracker.update(BOX, np.array([det_score])) for _ in range(4)]
+        out = [t.update(BOX, np.array([det_score])) for _ in range(4)]
         return [len(t) for t in out], [len(c) for c in ScriptedRefine.calls]
 
-    refine = ["refine.use=scripted_test", "refine.params.trust_score=1"]  # no track box is trusted
+    def tracks_after(overrides, frames):
+        """Tracks alive after `frames`, each (boxes, detector scores)."""
+        t = tracker([*refine, "refine.params.vouch_score=0.8", *overrides])
+        for boxes, scores in frames:
+            t.update(boxes, np.array(scores))
+        return len(t._store)
+
     assert births([], 0.3)[0] == [0, 0, 0, 0]  # 0.3 < min_birth_score: never born
     assert births(refine, 0.3) == ([0, 0, 0, 0], [])  # no birth rule: detections are not scored
     counts, calls = births(refine + ["refine.params.vouch_score=0.8"], 0.3)
@@ -389,37 +399,16 @@ def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
     assert births(refine + ["refine.params.veto_score=0.5"], 0.9)[0] == [0, 0, 1, 1]
     assert births(refine + ["refine.params.veto_score=0.9"], 0.9)[0] == [0, 0, 1, 1]  # at the score: not vetoed
     # a weak second box on a tracked person (IoU 0.5 with the track) is not vouched for: no duplicate
-    tracker = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
-                      overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
-                                 "refine.params.vouch_score=0.8"])
     second = BOX + [0.0, 33.3, 0.0, 33.3]  # IoU(BOX, second) = 66.7 / 133.3 = 0.5
-    for _ in range(3):
-        tracker.update(BOX, np.array([0.9]))
-    tracker.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
-    assert len(tracker._store) == 1
-    loose = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
-                    overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
-                               "refine.params.vouch_score=0.8", "refine.params.vouch_max_iou=1"])
-    for _ in range(3):
-        loose.update(BOX, np.array([0.9]))
-    loose.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
-    assert len(loose._store) == 2
-    at = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
-                 overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
-                            "refine.params.vouch_score=0.8", "refine.params.vouch_max_iou=0.6"])
-    at.update(np.vstack([BOX, BOX + [10.0, 0, 10.0, 0]]), np.array([0.9, 0.3]))
-    assert len(at._store) == 2  # IoU 3000 / 5000 = 0.6 with the stronger box is not above vouch_max_iou 0.6
+    tracked = [(BOX, [0.9])] * 3 + [(np.vstack([BOX, second]), [0.9, 0.3])]
+    assert tracks_after([], tracked) == 1
+    assert tracks_after(["refine.params.vouch_max_iou=1"], tracked) == 2
     # ... nor one beside a stronger box of the same frame (no track yet: both would be born)
-    fresh = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
-                    overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
-                               "refine.params.vouch_score=0.8"])
-    fresh.update(np.vstack([BOX, second]), np.array([0.9, 0.3]))
-    assert len(fresh._store) == 1
-    apart = Tracker(ROOT / "pipelines" / "kalman.yaml", frame_size=(640, 480), registry=registry,
-                    overrides=["lifecycle.params.min_birth_score=0.6", "detections.min_score=0.1", *refine,
-                               "refine.params.vouch_score=0.8"])
-    apart.update(np.vstack([BOX, BOX + [300.0, 0, 300.0, 0]]), np.array([0.9, 0.3]))
-    assert len(apart._store) == 2
+    assert tracks_after([], [(np.vstack([BOX, second]), [0.9, 0.3])]) == 1
+    assert tracks_after([], [(np.vstack([BOX, BOX + [300.0, 0, 300.0, 0]]), [0.9, 0.3])]) == 2
+    # IoU 3000 / 5000 = 0.6 with the stronger box is not above vouch_max_iou 0.6
+    assert tracks_after(["refine.params.vouch_max_iou=0.6"], [(np.vstack([BOX, BOX + [10.0, 0, 10.0, 0]]),
+                                                               [0.9, 0.3])]) == 2
 
 
 def test_a_refine_stage_scoring_detections_with_a_wrong_shape_is_one_error():
