@@ -65,6 +65,10 @@ class RefinePolicyParams:
     box_weight: float = param(1.0, "a trusted track's box moves this fraction of the way from its prediction to "
                                    "the refined box (1: all the way, Tracktor; less for a head whose boxes are loose)",
                               ge=0.0, le=1.0)
+    max_carry: int | None = param(None, "with update_unmatched: a track is carried on its refined box for at most "
+                                        "this many consecutive frames without a detection, then keeps its motion "
+                                        "prediction and ages (null: for as long as its box is trusted, Tracktor)",
+                                  ge=1)
     vouch_score: float | None = param(None, "Regress_and_Classify{D_t}: an unmatched detection the stage scores at "
                                             "least this starts a track whatever its detector score (it counts as a "
                                             "score-1 detection for the lifecycle's birth rule); null: the detector's "
@@ -73,10 +77,6 @@ class RefinePolicyParams:
                                       "higher-scored detection of the frame by more than this IoU: the "
                                       "detector's weak second box on a person is not a new person; 1: no such "
                                       "test", ge=0.0, le=1.0)
-    max_carry: int | None = param(None, "with update_unmatched: a track is carried on its refined box for at most "
-                                        "this many consecutive frames without a detection, then keeps its motion "
-                                        "prediction and ages (null: for as long as its box is trusted, Tracktor)",
-                                  ge=1)
     veto_score: float = param(0.0, "an unmatched detection the stage scores below this starts no track (Tracktor's "
                                    "births from the classifier's score, sigma_detection 0.5); 0: no veto",
                               ge=0.0, le=1.0)
@@ -134,7 +134,7 @@ class HeadRefine(RefineStage[HeadParams]):
         return self.runner.refine(frame.image(), track_boxes)
 
     def stats(self) -> dict[str, float | int]:
-        return {"regressed": self.regressed}
+        return {"regressed": self.regressed}  # boxes run through the head: tracks' and, for births, detections'
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,8 @@ class OnnxRefineParams(RefinePolicyParams):
 
 
 class OnnxRefine(RefineStage[OnnxRefineParams]):
-    """A user's two-stage detector in ONNX, run on the tracks' boxes as proposals (Tracktor's way)."""
+    """A user's two-stage detector in ONNX, run on the tracks' boxes as proposals (Tracktor's way), and on
+    the unmatched detections when a birth rule is on."""
 
     name = "onnx"
     Params = OnnxRefineParams
