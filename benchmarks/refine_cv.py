@@ -49,7 +49,7 @@ SHIPPED = "carry_t0.9"
 BASE: dict[str, object] = {
     "min_person_score": 0.0, "trust_score": 0.9, "min_refine_iou": 0.0, "kill_frames": 1, "box_weight": 1.0,
     "birth_iou": 0.3, "update_unmatched": True, "max_lost": 0,
-    "vouch_score": None, "vouch_max_iou": 1.0, "veto_score": 0.0, "max_carry": None,
+    "vouch_score": None, "vouch_max_iou": 1.0, "veto_score": 0.0, "max_carry": None, "carry_max_iou": 1.0,
 }
 TRACK_POLICIES: dict[str, dict[str, object]] = {
     "carry_t0.9": {},  # pipelines/mift_refine.yaml as shipped on 2026-12-21
@@ -78,6 +78,12 @@ GRID.update({f"{n}_mc{c}": {**GRID[n], "max_carry": c} for n in ("carry_t0.9", "
 GRID.update({f"{n}_mc{c}": {**GRID[n], "max_carry": c}
              for n in ("carry_t0.9", *(f"carry_t0.9_vouch{v}_dup0.1" for v in (0.9, 0.95, 0.98)))
              for c in (1, 2, 5) if f"{n}_mc{c}" not in GRID})
+# step 6, after the unseen detector's check showed carried boxes adding false positives: no carry while
+# the refined box overlaps a detection another track matched (Tracktor ends such tracks by NMS, 0.6)
+GRID.update({f"{n}_cov{c}": {**GRID[n], "carry_max_iou": c}
+             for n in ("carry_t0.9", "carry_t0.9_mc2", "carry_t0.9_vouch0.98_dup0.1", "carry_t0.9_vouch0.98_dup0.1_mc2",
+                       "carry_t0.9_vouch0.98_dup0.1_mc5", "carry_t0.9_vouch0.9_dup0.1")
+             for c in (0.3, 0.6)})
 
 
 def install_embedding_table() -> None:

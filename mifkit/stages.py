@@ -253,6 +253,7 @@ class RefinePolicy:
     vouch_max_iou: float = 0.3  # ... unless it overlaps a track's or a stronger detection's box by more
     veto_score: float = 0.0  # scored below this: starts no track
     max_carry: int | None = None  # with update_unmatched: consecutive frames a track is carried without a detection
+    carry_max_iou: float = 1.0  # ... and not when its refined box overlaps another track's matched detection more
 
     @property
     def classifies_births(self) -> bool:
@@ -264,9 +265,9 @@ class RefineStage(Stage[P]):
 
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
     `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`,
-    `vouch_score`, `vouch_max_iou`, `veto_score`, `max_carry`); the tracker reads them through
-    `policy()`. `refine` is called on the tracks' predicted boxes and, with a birth rule on, on the
-    frame's unmatched detections."""
+    `vouch_score`, `vouch_max_iou`, `veto_score`, `max_carry`, `carry_max_iou`); the tracker reads
+    them through `policy()`. `refine` is called on the tracks' predicted boxes and, with a birth rule
+    on, on the frame's unmatched detections."""
 
     kind = "refine"
     needs_images = True
@@ -287,7 +288,8 @@ class RefineStage(Stage[P]):
                             None if getattr(p, "vouch_score", None) is None else float(p.vouch_score),  # type: ignore[attr-defined]
                             float(getattr(p, "vouch_max_iou", 0.3)),
                             float(getattr(p, "veto_score", 0.0)),
-                            None if getattr(p, "max_carry", None) is None else int(p.max_carry))  # type: ignore[attr-defined]
+                            None if getattr(p, "max_carry", None) is None else int(p.max_carry),  # type: ignore[attr-defined]
+                            float(getattr(p, "carry_max_iou", 1.0)))
 
 
 class BlockingStage(Stage[P]):

@@ -342,6 +342,10 @@ class Tracker:
                 carried = refined[~np.isin(refined, m_rows)]  # Tracktor: the regressed box is the position
                 if policy.max_carry is not None and len(carried):
                     carried = carried[store.core["carried"][carried] < policy.max_carry]
+                if policy.carry_max_iou < 1.0 and len(carried) and len(m_dets):
+                    # hidden behind a person another track just matched, or slid onto that person
+                    carried = carried[iou_matrix(pred[carried], dets.boxes[m_dets]).max(axis=1)
+                                      <= policy.carry_max_iou]
                 if len(carried):
                     motion.update(mstate, carried, pred[carried], frame)
                     store.core["time_since_update"][carried] = 0

@@ -292,6 +292,14 @@ def test_refined_box_carries_a_missed_track_and_is_its_new_position():
     again = [BOX] * 3 + [np.zeros((0, 4))] * 2 + [BOX + [4.0, 0, 4.0, 0]] + [np.zeros((0, 4))] * 3
     _, reset = track(["refine.use=scripted_test", "refine.params.max_carry=2"], again)
     assert [len(t) for t in reset] == [0, 0, 1, 1, 1, 1, 1, 1, 0]
+    # no carry while the refined box overlaps a person another track matched: B, 30 px right of A, is
+    # detected, A is not; A's refined box (2-4 px right) overlaps B's detection by IoU 0.18-0.21
+    near = BOX + [30.0, 0, 30.0, 0]
+    beside = [np.vstack([BOX, near])] * 3 + [near] * 2
+    _, hidden = track(["refine.use=scripted_test", "refine.params.carry_max_iou=0.15"], beside)
+    assert [len(t) for t in hidden] == [0, 0, 2, 1, 1]
+    _, shown = track(["refine.use=scripted_test", "refine.params.carry_max_iou=0.25"], beside)
+    assert [len(t) for t in shown] == [0, 0, 2, 2, 2]
 
 
 def test_low_person_score_ends_an_unmatched_track_but_not_a_matched_one():

@@ -7,7 +7,7 @@ says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a 
 
 The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
 rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, `box_weight`, and the birth
-rule `vouch_score`, `vouch_max_iou` and `veto_score`, and `max_carry`) are read by
+rule `vouch_score`, `vouch_max_iou` and `veto_score`, and `max_carry` and `carry_max_iou`) are read by
 the tracker, not the stage: what to do with a low score or a refined box is the frame loop's
 business (mifkit/tracker.py, docs/paper.md).
 """
@@ -69,6 +69,9 @@ class RefinePolicyParams:
                                         "this many consecutive frames without a detection, then keeps its motion "
                                         "prediction and ages (null: for as long as its box is trusted, Tracktor)",
                                   ge=1)
+    carry_max_iou: float = param(1.0, "... and not while its refined box overlaps a detection matched to another "
+                                      "track by more than this IoU (its person is probably hidden behind that one, "
+                                      "or the box slid onto it); 1: no such test", ge=0.0, le=1.0)
     vouch_score: float | None = param(None, "Regress_and_Classify{D_t}: an unmatched detection the stage scores at "
                                             "least this starts a track whatever its detector score (it counts as a "
                                             "score-1 detection for the lifecycle's birth rule); null: the detector's "
