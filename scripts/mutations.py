@@ -1,10 +1,10 @@
-"""Apply 20 hand-made plausible bugs, one at a time, to a copy of the repo and check the tests catch each.
+"""Apply 21 hand-made plausible bugs, one at a time, to a copy of the repo and check the tests catch each.
 
-    .venv/bin/python scripts/mutations.py            # all 20, prints a table
+    .venv/bin/python scripts/mutations.py            # all 21, prints a table
     .venv/bin/python scripts/mutations.py 3 7        # some of them (by number)
 
 The first eight are the bugs of issue 15 that once passed the whole suite; the next six are further
-one-token bugs in the same modules; the last six are in the tracker's use of a refine stage (issue
+one-token bugs in the same modules; the last seven are in the tracker's use of a refine stage (issue
 14). Each mutation is an exact text replacement that must match once (else the row says `not
 applied`: the code moved, update the mutation). The working tree is
 never touched: the repo (tracked and untracked files, as `git ls-files` sees them) is copied to a
@@ -104,6 +104,8 @@ MUTATIONS = [
              (REFINE_TESTS,)),
     Mutation("refine: a detection match does not reset the carry count", TRACKER,
              '                store.core["carried"][m_rows] = 0\n', "                pass\n", (REFINE_TESTS,)),
+    Mutation("refine: the carry occlusion test ignored", TRACKER, "<= policy.carry_max_iou]", "<= 1.0]",
+             (REFINE_TESTS,)),
 ]
 
 
