@@ -21,7 +21,7 @@ See docs/architecture.md for the full contract.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Generic, TypeVar
 
@@ -278,18 +278,20 @@ class RefineStage(Stage[P]):
         raise NotImplementedError
 
     def policy(self) -> RefinePolicy:
+        """The RefinePolicy fields the params carry, as plain numbers; a field they lack or leave null
+        keeps RefinePolicy's default, except `trust_score`, whose null is `min_person_score`."""
         p = self.params
-        return RefinePolicy(float(p.min_person_score), float(p.birth_iou), bool(p.update_unmatched),  # type: ignore[attr-defined]
-                            int(p.max_lost),  # type: ignore[attr-defined]
-                            float(p.min_person_score if getattr(p, "trust_score", None) is None  # type: ignore[attr-defined]
-                                  else p.trust_score),  # type: ignore[attr-defined]
-                            float(getattr(p, "min_refine_iou", 0.0)), int(getattr(p, "kill_frames", 1)),
-                            float(getattr(p, "box_weight", 1.0)),
-                            None if getattr(p, "vouch_score", None) is None else float(p.vouch_score),  # type: ignore[attr-defined]
-                            float(getattr(p, "vouch_max_iou", 0.3)),
-                            float(getattr(p, "veto_score", 0.0)),
-                            None if getattr(p, "max_carry", None) is None else int(p.max_carry),  # type: ignore[attr-defined]
-                            float(getattr(p, "carry_max_iou", 1.0)))
+        values: dict[str, Any] = {}
+        for f in fields(RefinePolicy):
+            value = getattr(p, f.name, None)
+            if value is not None:  # annotations are strings here: "float", "int | None", ...
+                values[f.name] = _POLICY_CASTS[str(f.type).split(" | ")[0]](value)
+        if values.get("trust_score") is None:
+            values["trust_score"] = float(p.min_person_score)  # type: ignore[attr-defined]
+        return RefinePolicy(**values)
+
+
+_POLICY_CASTS: dict[str, Callable[[Any], Any]] = {"float": float, "int": int, "bool": bool}
 
 
 class BlockingStage(Stage[P]):
