@@ -12,21 +12,20 @@ on a set of sequences is (how many meet the goal, mean IDF1 gain over mift_mi); 
 ties go to the shipped setting, then to the first cell in grid order.
 
 ReID features depend only on the frame and the (already filtered) detection boxes, which no cell
-changes, so each crop is embedded once: the ReID stage's `embed` is wrapped by an in-memory table
-keyed by (sequence, frame, boxes) that returns the arrays the first call computed. The shipped run
-(which fills the table) is therefore a plain `mifkit run`; the others read the same features.
+changes, so each crop is embedded once (`benchmarks/embedding_table.py`, keyed by sequence, frame
+and box). The first run fills the table, so it is a plain `mifkit run`; the others read the same
+features.
 Writes OUT/<cell>/<sequence>.txt, OUT/<cell>.json (the evaluation) and OUT/cv.json.
 """
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
+from embedding_table import install_embedding_table
 
-import mifkit_plugins.reid as reid
 from mifkit.config import resolve_pipeline
 from mifkit.evaluation import evaluate, write_json
 from mifkit.io.atomic import atomic_write_text
@@ -34,7 +33,6 @@ from mifkit.io.mot import find_sequences, write_results
 from mifkit.io.paths import safe_output_path
 from mifkit.plugins import build_registry
 from mifkit.runner import RunOptions, track_sequence
-from mifkit.stages import Embeddings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,23 +61,6 @@ GRID: dict[str, dict[str, float]] = {
     "g_h100_s0.3": {"miss_rate": 1.0, "trust_min_height": 100, "trust_max_spread": 0.3},
     **{f"g_mm{m}": {"miss_rate": 1.0, "trust_motion_margin": m} for m in (0.2, 0.4)},
 }
-
-
-def install_embedding_table() -> None:
-    table: dict[tuple, tuple] = {}
-    compute = reid._ExtractorReID.embed
-
-    def embed(self, frame, detections):
-        key = (frame.sequence.name, frame.index, hashlib.sha1(np.ascontiguousarray(detections.boxes)).hexdigest())
-        if key not in table:
-            e = compute(self, frame, detections)
-            table[key] = (e.features.copy(), None if e.visibility is None else e.visibility.copy())
-            return e
-        feats, vis = table[key]
-        self.crops += len(feats)
-        return Embeddings(feats.copy(), None if vis is None else vis.copy())
-
-    reid._ExtractorReID.embed = embed
 
 
 def goal_score(run: dict, ref: dict, seqs: list[str]) -> tuple[int, float]:

@@ -12,9 +12,8 @@ fewest sequences where MOTA or IDF1 falls, then most where MOTA rises with IDF1 
 the MOTA gain and then the IDF1 gain of the summed counts; ties go to the shipped policy, then to
 grid order.
 
-OSNet features depend only on the frame and a detection's box, which no policy changes (and the
-extractor gives the same bytes for a crop alone or in a batch), so each crop is embedded once per
-process: the ReID stage's `embed` is wrapped by a table keyed by (sequence, frame, box). The flow
+OSNet features depend only on the frame and a detection's box, which no policy changes, so each
+crop is embedded once per process (`benchmarks/embedding_table.py`). The flow
 warps are read from the camera-motion folder after the first run. A policy's evaluation is written
 to OUT/<policy>.json and not recomputed when it exists, so two processes given disjoint
 `--policies` share one OUT; `--report` then reads them all and writes OUT/cv.json.
@@ -25,9 +24,8 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
+from embedding_table import install_embedding_table
 
-import mifkit_plugins.reid as reid
 from mifkit.config import resolve_pipeline
 from mifkit.evaluation import evaluate, write_json
 from mifkit.io.atomic import atomic_write_text
@@ -35,7 +33,6 @@ from mifkit.io.mot import find_sequences, write_results
 from mifkit.io.paths import safe_output_path
 from mifkit.plugins import build_registry
 from mifkit.runner import RunOptions, track_sequence
-from mifkit.stages import Embeddings
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDS = "TUD-Campus,TUD-Stadtmitte;ADL-Rundle-6;MOT16-02-30,MOT16-04-30,MOT16-05-30,MOT16-09-30;" \
@@ -84,29 +81,6 @@ GRID.update({f"{n}_cov{c}": {**GRID[n], "carry_max_iou": c}
              for n in ("carry_t0.9", "carry_t0.9_mc2", "carry_t0.9_vouch0.98_dup0.1", "carry_t0.9_vouch0.98_dup0.1_mc2",
                        "carry_t0.9_vouch0.98_dup0.1_mc5", "carry_t0.9_vouch0.9_dup0.1")
              for c in (0.3, 0.6)})
-
-
-def install_embedding_table() -> None:
-    table: dict[tuple, tuple] = {}
-    compute = reid._ExtractorReID.embed
-
-    def embed(self, frame, detections):
-        keys = [(frame.sequence.name, frame.index, b.tobytes()) for b in np.ascontiguousarray(detections.boxes)]
-        todo = [i for i, k in enumerate(keys) if k not in table]
-        if todo:
-            from mifkit.stages import Detections
-
-            e = compute(self, frame, Detections(detections.boxes[todo], detections.scores[todo]))
-            for j, i in enumerate(todo):
-                table[keys[i]] = (e.features[j].copy(), None if e.visibility is None else e.visibility[j].copy())
-            self.crops -= len(todo)
-        self.crops += len(keys)
-        rows = [table[k] for k in keys]
-        feats = np.stack([r[0] for r in rows]) if rows else np.zeros((0, 512), np.float32)
-        vis = None if not rows or rows[0][1] is None else np.stack([r[1] for r in rows])
-        return Embeddings(feats, vis)
-
-    reid._ExtractorReID.embed = embed
 
 
 def combined(res: dict, seqs: list[str]) -> tuple[float, float]:
