@@ -47,6 +47,7 @@ BASE: dict[str, object] = {
     "min_person_score": 0.0, "trust_score": 0.9, "min_refine_iou": 0.0, "kill_frames": 1, "box_weight": 1.0,
     "birth_iou": 0.3, "update_unmatched": True, "max_lost": 0,
     "vouch_score": None, "vouch_max_iou": 1.0, "veto_score": 0.0, "max_carry": None, "carry_max_iou": 1.0,
+    "regress_detections": False, "vouch_max_cover": 1.0,
 }
 TRACK_POLICIES: dict[str, dict[str, object]] = {
     "carry_t0.9": {},  # pipelines/mift_refine.yaml as shipped on 2026-12-21
@@ -81,6 +82,18 @@ GRID.update({f"{n}_cov{c}": {**GRID[n], "carry_max_iou": c}
              for n in ("carry_t0.9", "carry_t0.9_mc2", "carry_t0.9_vouch0.98_dup0.1", "carry_t0.9_vouch0.98_dup0.1_mc2",
                        "carry_t0.9_vouch0.98_dup0.1_mc5", "carry_t0.9_vouch0.9_dup0.1")
              for c in (0.3, 0.6)})
+# step 7, after held-out ADL-Rundle-6 stayed below mift: Tracktor's reading of the public detections,
+# each replaced by its regressed box before association (the head moves held-out detector boxes
+# closer to the gt on 9 of 10 sequences, `mifkit refine eval --detector-per-box 1`)
+GRID.update({f"{n}_regdet": {**GRID[n], "regress_detections": True}
+             for n in ("carry_t0.9", "carry_t0.9_mc2", "carry_t0.9_vouch0.98_dup0.1_mc2", "carry_t0.9_vouch0.9_dup0.1",
+                       "carry_t0.9_vouch0.9_dup0.1_mc2", "nocarry_w0.7")})
+# step 8, after held-out ADL-Rundle-6's vouched births turned out to be mostly parts of people (legs, a
+# bag, a cup: small boxes inside a person's, IoU < 0.1): the part test on every vouch policy of the
+# duplicate test 0.1
+GRID.update({f"{n}_part{c}": {**GRID[n], "vouch_max_cover": c}
+             for n in (f"carry_t0.9_vouch{v}_dup0.1{m}" for v in (0.9, 0.95, 0.98) for m in ("", "_mc2", "_mc5"))
+             for c in (0.5, 0.7)})
 
 
 def combined(res: dict, seqs: list[str]) -> tuple[float, float]:

@@ -251,9 +251,11 @@ class RefinePolicy:
     # Regress_and_Classify{D_t}: the unmatched detections are scored too, for the birth rule
     vouch_score: float | None = None  # scored at least this: starts a track whatever its detector score,
     vouch_max_iou: float = 0.3  # ... unless it overlaps a track's or a stronger detection's box by more
+    vouch_max_cover: float = 1.0  # ... or has more than this share of its area inside one of them
     veto_score: float = 0.0  # scored below this: starts no track
     max_carry: int | None = None  # with update_unmatched: consecutive frames a track is carried without a detection
     carry_max_iou: float = 1.0  # ... and not when its refined box overlaps another track's matched detection more
+    regress_detections: bool = False  # every detection is replaced by its refined box before association
 
     @property
     def classifies_births(self) -> bool:
@@ -265,9 +267,10 @@ class RefineStage(Stage[P]):
 
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
     `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`,
-    `vouch_score`, `vouch_max_iou`, `veto_score`, `max_carry`, `carry_max_iou`); the tracker reads
-    them through `policy()`. `refine` is called on the tracks' predicted boxes and, with a birth rule
-    on, on the frame's unmatched detections."""
+    `vouch_score`, `vouch_max_iou`, `vouch_max_cover`, `veto_score`, `max_carry`, `carry_max_iou`,
+    `regress_detections`);
+    the tracker reads them through `policy()`. `refine` is called on the tracks' predicted boxes and,
+    with `regress_detections` or a birth rule on, on the frame's detections."""
 
     kind = "refine"
     needs_images = True

@@ -24,7 +24,7 @@ from typing import Callable, Iterable, Union, cast
 import numpy as np
 
 from mifkit.config import DetectionParams, Pipeline
-from mifkit.geometry import iou_matrix, nms, pair_iou
+from mifkit.geometry import cover_matrix, iou_matrix, nms, pair_iou
 from mifkit.plugins import Registry
 from mifkit.scores import ScoreScale, make_score_scale
 from mifkit.stages import (
@@ -267,6 +267,13 @@ class Tracker:
         n_dets = dets.boxes.shape[0]
         self._detections_seen += n_dets
         frame = Frame(f, self.sequence, None if image is None else _loader(image, self.sequence))
+        policy = self._refine_policy
+        det_person = None  # the refine stage's person scores of the detections, when it saw them all
+        if policy is not None and policy.regress_detections and n_dets:
+            t0 = clock()
+            refined_boxes, det_person = self._refined(frame, dets.boxes, "detections")
+            dets = Detections(refined_boxes, dets.scores)
+            timers["refine"] += clock() - t0
         store = self._store
         mstate, astate = store.columns["motion"], store.columns["appearance"]
         motion, lifecycle, appearance = self._motion, self._lifecycle, self._appearance
@@ -290,7 +297,6 @@ class Tracker:
         # Algorithm 1's B_t, S_t <- Regress_and_Classify: refined boxes replace the predictions for
         # blocking and association; `refined` kept their person score, `doubtful` did not
         refined = doubtful = _EMPTY_IDX
-        policy = self._refine_policy
         if policy is not None and n_tracks:
             pred, refined, doubtful = self._regress(frame, pred)
             t2b = clock()
@@ -369,7 +375,8 @@ class Tracker:
             birth_dets = dets
             if policy is not None and policy.classifies_births and len(free):
                 t10 = clock()
-                free, birth_dets = self._birth_scores(frame, dets, free, pred)
+                free, birth_dets = self._birth_scores(frame, dets, free, pred,
+                                                      None if det_person is None else det_person[free])
                 t12 = clock()
                 timers["refine"] += t12 - t10
             new = lifecycle.spawn(birth_dets, free, frame)
@@ -533,28 +540,38 @@ class Tracker:
                               f"{person.shape} for {n} {what} (expected finite ({n}, 4) and ({n},))", key="refine.use")
         return out, person
 
-    def _birth_scores(self, frame: Frame, dets: Detections, free: np.ndarray,
-                      track_boxes: np.ndarray) -> tuple[np.ndarray, Detections]:
+    def _birth_scores(self, frame: Frame, dets: Detections, free: np.ndarray, track_boxes: np.ndarray,
+                      person: np.ndarray | None = None) -> tuple[np.ndarray, Detections]:
         """Regress_and_Classify{D_t} for the birth rule: (the free detections not vetoed, the frame's
         detections with every vouched one's score raised to 1) for `lifecycle.spawn`. `track_boxes`:
         the boxes association saw (predicted or refined): a vouched box overlapping one of them, or a
-        higher-scored detection of the frame, by more than `vouch_max_iou` is a duplicate."""
+        higher-scored detection of the frame, by more than `vouch_max_iou` is a duplicate. `person`: the
+        free detections' scores when the stage gave them already (`regress_detections`)."""
         policy = self._refine_policy
         assert policy is not None
-        _, person = self._refined(frame, dets.boxes[free], "detections")
+        if person is None:
+            _, person = self._refined(frame, dets.boxes[free], "detections")
         keep = person >= policy.veto_score
         free, person = free[keep], person[keep]
         if policy.vouch_score is not None:
             sure = person >= policy.vouch_score
-            if policy.vouch_max_iou < 1.0 and sure.any():
-                # a duplicate of a tracked person, or of a person a stronger box of this frame shows
+            if (policy.vouch_max_iou < 1.0 or policy.vouch_max_cover < 1.0) and sure.any():
+                # a duplicate of a tracked person, or of a person a stronger box of this frame shows, or a
+                # part of one (legs, a bag: a small box inside theirs)
                 cand = free[sure]
-                over = iou_matrix(dets.boxes[cand], dets.boxes)
-                over[dets.scores[None, :] <= dets.scores[cand][:, None]] = 0.0
-                worst = over.max(axis=1)
+                others = dets.boxes
+                stronger = dets.scores[None, :] > dets.scores[cand][:, None]
                 if len(track_boxes):
-                    worst = np.maximum(worst, iou_matrix(dets.boxes[cand], track_boxes).max(axis=1))
-                sure[sure] = worst <= policy.vouch_max_iou
+                    others = np.concatenate([others, track_boxes])
+                    stronger = np.hstack([stronger, np.ones((len(cand), len(track_boxes)), dtype=bool)])
+                ok = np.ones(len(cand), dtype=bool)
+                if policy.vouch_max_iou < 1.0:
+                    ok &= np.where(stronger, iou_matrix(dets.boxes[cand], others), 0.0).max(axis=1) \
+                        <= policy.vouch_max_iou
+                if policy.vouch_max_cover < 1.0:
+                    ok &= np.where(stronger, cover_matrix(dets.boxes[cand], others), 0.0).max(axis=1) \
+                        <= policy.vouch_max_cover
+                sure[sure] = ok
             vouched = free[sure]
             if len(vouched):
                 scores = dets.scores.copy()

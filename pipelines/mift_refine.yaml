@@ -2,7 +2,7 @@
 # motion prediction, each confirmed track's box is regressed onto the person in the new image by the
 # refine head trained here (mifkit/weights/refine_head.pt, `mifkit refine train`, docs/paper.md), and the
 # detections left unmatched are scored by it for the birth rule.
-# The policy below is the best of the 78 of benchmarks/refine_cv.py over the ten image sequences by the
+# The policy below is the best of the 102 of benchmarks/refine_cv.py over the ten image sequences by the
 # score that its cross-validation by fold uses, each sequence run with the head of the fold that held it
 # out (held-out figures and the unseen-detector check: docs/results.md, "Births scored by the head"):
 # - update_unmatched true with trust_score 0.9: a track no detection matched is carried on its refined
@@ -36,3 +36,5 @@ refine:
     vouch_score: 0.98
     vouch_max_iou: 0.1
     veto_score: 0.0
+    vouch_max_cover: 1.0        # no part test: it changed no figure of this policy (docs/results.md, 2026-12-25)
+    regress_detections: false   # Tracktor regresses the detections; here it cost HOTA on YOLOv5l boxes

@@ -69,6 +69,52 @@ def test_jitter_pairs_label_visible_people_and_background():
     assert np.std(dx) == pytest.approx(0.10 * 50, rel=0.1)
 
 
+def test_detector_pairs_are_labelled_by_their_gt_overlap_and_leave_the_other_pairs_alone(tmp_path):
+    """--detector-per-box: the sequence's own detections become pairs, a person at IoU 0.5 with a visible
+    gt person (regressed onto it), not one below 0.3 with every gt box or on an occluded person."""
+    import cv2
+
+    seq = tmp_path / "S"
+    (seq / "img1").mkdir(parents=True)
+    (seq / "gt").mkdir()
+    (seq / "det").mkdir()
+    (seq / "seqinfo.ini").write_text("[Sequence]\nname=S\nimDir=img1\nframeRate=25\nseqLength=1\n"
+                                     "imWidth=400\nimHeight=300\nimExt=.jpg\n")
+    cv2.imwrite(str(seq / "img1" / "000001.jpg"), np.full((300, 400, 3), 90, np.uint8))
+    # a visible person at x 100..140 and one 10 % visible at 250..290 (MOT16 columns: flag, class, visibility)
+    (seq / "gt" / "gt.txt").write_text("1,1,100,100,40,100,1,1,1.0\n1,2,250,100,40,100,1,1,0.1\n")
+    dets = [(100, 100, 40, 100),  # on the person: IoU 1
+            (100, 150, 40, 50),  # its lower half: IoU 0.5, exactly the positive threshold
+            (100, 170, 40, 30),  # IoU 0.3: in between, neither
+            (100, 171, 40, 29),  # IoU 0.29: nothing overlaps by 0.3, not a person
+            (250, 100, 40, 100),  # the occluded person
+            (10, 10, 40, 100)]  # background
+    (seq / "det" / "det.txt").write_text("".join(f"1,-1,{x},{y},{w},{h},0.5\n" for x, y, w, h in dets))
+    cfg = JitterConfig(detector_per_box=3.0, background_per_box=0.0, min_height=10.0)
+    pairs = sequence_pairs(seq, RefineHeadConfig(), cfg, seed=0, max_boxes=10)
+    plain = sequence_pairs(seq, RefineHeadConfig(), JitterConfig(background_per_box=0.0, min_height=10.0), seed=0,
+                           max_boxes=10)
+    assert np.array_equal(pairs.proposals[~pairs.detector], plain.proposals)  # jittered pairs unchanged
+    assert not plain.detector.any()
+    det = pairs.detector
+    assert det.sum() == 6  # 3 per sampled gt box, capped at the frame's detections
+    order = np.lexsort(pairs.proposals[det].T[::-1])
+    x1y1 = pairs.proposals[det][order][:, :2].tolist()
+    label, regress = pairs.label[det][order].tolist(), pairs.regress[det][order].tolist()
+    by_box = {tuple(b): (lab, r) for b, lab, r in zip(map(tuple, x1y1), label, regress)}
+    assert by_box[(100.0, 100.0)] == (POSITIVE, True)
+    assert by_box[(100.0, 150.0)] == (POSITIVE, True)
+    assert by_box[(100.0, 170.0)] == (-1, True)
+    assert by_box[(100.0, 171.0)] == (NEGATIVE, False)
+    assert by_box[(250.0, 100.0)] == (NEGATIVE, False)
+    assert by_box[(10.0, 10.0)] == (NEGATIVE, False)
+    half = pairs.gt[det][order][[i for i, b in enumerate(x1y1) if b == [100.0, 150.0]][0]]
+    np.testing.assert_allclose(half, [100, 100, 140, 200])  # regressed onto the whole person
+    (seq / "det" / "det.txt").unlink()
+    with pytest.raises(MifkitError, match="det.txt"):
+        sequence_pairs(seq, RefineHeadConfig(), cfg, seed=0, max_boxes=10)
+
+
 def _sharpness(crops: np.ndarray) -> np.ndarray:
     """Per crop: variance of the Laplacian of the grey image (high for sharp edges)."""
     import cv2
@@ -144,6 +190,17 @@ def test_eval_marks_sequences_the_head_was_trained_on(trained, cli, tmp_path):
     assert "TUD-Campus" in stdout and "no (trained on)" in stdout and "held-out rows only" in err
     row = json.loads((tmp_path / "eval.json").read_text())["sequences"]["TUD-Campus"]
     assert row["held_out"] is False and 0 < row["iou_before"] < 1 and 0 <= row["auc"] <= 1
+    assert "detector" not in row and "det AUC" not in stdout  # trained without detector pairs
+    code, stdout, err = cli("refine", "eval", "--checkpoint", out / "refine_head.pt", "--data", TUD_CAMPUS,
+                            "--max-boxes", "30", "--detector-per-box", "1", "--json", tmp_path / "det.json")
+    assert code == 0, err
+    det_row = json.loads((tmp_path / "det.json").read_text())["sequences"]["TUD-Campus"]
+    assert {k: det_row[k] for k in row if k != "held_out"} == {k: row[k] for k in row if k != "held_out"}
+    assert det_row["detector"]["pairs"] == 30 and 0 < det_row["detector"]["iou_before"] < 1
+    assert "det AUC" in stdout
+    code, _, err = cli("refine", "eval", "--checkpoint", out / "refine_head.pt", "--data", TUD_CAMPUS,
+                       "--detector-per-box", "-1")
+    assert code == 2 and "--detector-per-box" in err and len(err.strip().splitlines()) == 1
 
 
 def test_augment_flags_reach_training_and_the_checkpoint(cli, tmp_path):
@@ -162,6 +219,13 @@ def test_augment_flags_reach_training_and_the_checkpoint(cli, tmp_path):
     assert not torch.equal(plain.out.weight, aug.out.weight)
     code, out, err = cli(*base, "--out", tmp_path / "bad", "--blur", "1.5")
     assert code == 2 and "--blur" in err and len(err.strip().splitlines()) == 1
+    assert pck["train_args"]["jitter"]["detector_per_box"] == 0.0
+    code, _, err = cli(*base, "--out", tmp_path / "det", "--detector-per-box", "0.5")
+    assert code == 0, err
+    det, dck = load_head(tmp_path / "det" / "refine_head.pt")
+    assert dck["train_args"]["jitter"]["detector_per_box"] == 0.5 and not torch.equal(plain.out.weight, det.out.weight)
+    code, out, err = cli(*base, "--out", tmp_path / "bad", "--detector-per-box", "nan")
+    assert code == 2 and "--detector-per-box" in err and len(err.strip().splitlines()) == 1
 
 
 def test_fit_shrink_is_least_squares_clipped_to_zero_one():
@@ -302,6 +366,23 @@ def test_refined_box_carries_a_missed_track_and_is_its_new_position():
     assert [len(t) for t in shown] == [0, 0, 2, 2, 2]
 
 
+def test_regress_detections_replaces_every_detection_by_its_refined_box():
+    """Tracktor's reading of public detections: the stage regresses the frame's detections first, so a
+    confirmed track reports the refined box (+2 px) from its birth on; the stage sees them once a frame."""
+    frames = [BOX] * 3
+    _, plain = track(["refine.use=scripted_test"], frames)
+    np.testing.assert_allclose(plain[2].boxes, BOX)
+    ScriptedRefine.calls = []
+    _, moved = track(["refine.use=scripted_test", "refine.params.regress_detections=true"], frames)
+    np.testing.assert_allclose(moved[2].boxes, BOX + [2.0, 0, 2.0, 0])
+    # one call a frame, on the detection alone: the track is not confirmed yet, so not regressed
+    assert [len(c) for c in ScriptedRefine.calls] == [1, 1, 1]
+    # with a birth rule on, the births reuse the scores of that call: no second call per frame
+    track(["refine.use=scripted_test", "refine.params.regress_detections=true", "refine.params.vouch_score=0.5"],
+          frames)
+    assert [len(c) for c in ScriptedRefine.calls] == [1, 1, 1]
+
+
 def test_low_person_score_ends_an_unmatched_track_but_not_a_matched_one():
     frames = [BOX] * 4 + [np.zeros((0, 4))]
     tracker, out = track(["refine.use=scripted_test", "refine.params.score=0.1"], frames)
@@ -417,6 +498,19 @@ def test_the_head_score_of_unmatched_detections_vouches_for_or_vetoes_births():
     # IoU 3000 / 5000 = 0.6 with the stronger box is not above vouch_max_iou 0.6
     assert tracks_after(["refine.params.vouch_max_iou=0.6"], [(np.vstack([BOX, BOX + [10.0, 0, 10.0, 0]]),
                                                                [0.9, 0.3])]) == 2
+    # a part of a person (legs: a small box inside theirs, IoU 0.2) passes the IoU test but not the part test
+    legs = np.array([[110.0, 160.0, 130.0, 200.0]])
+    both = [(np.vstack([BOX, legs]), [0.9, 0.3])]
+    assert tracks_after([], both) == 2
+    assert tracks_after(["refine.params.vouch_max_cover=0.9"], both) == 1
+    half = np.array([[120.0, 160.0, 160.0, 200.0]])  # half its area inside BOX (IoU 0.17)
+    assert tracks_after(["refine.params.vouch_max_cover=0.5"], [(np.vstack([BOX, half]), [0.9, 0.3])]) == 2
+    assert tracks_after(["refine.params.vouch_max_cover=0.49"], [(np.vstack([BOX, half]), [0.9, 0.3])]) == 1
+    # ... inside a track's box too, with no stronger detection in that frame (the IoU 0.2 is too low for
+    # the legs to match the track, so they are free)
+    aside = [(BOX, [0.9])] * 3 + [(legs, [0.3])]
+    assert tracks_after([], aside) == 2
+    assert tracks_after(["refine.params.vouch_max_cover=0.9"], aside) == 1
 
 
 def test_a_refine_stage_scoring_detections_with_a_wrong_shape_is_one_error():

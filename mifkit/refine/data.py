@@ -7,7 +7,10 @@ A pair is a proposal box, the crop around it and what the head should say about 
   it by `positive_iou`;
 * heavily occluded people (gt visibility below `occluded_vis`): not a person, since a track whose
   person is hidden should stop (Tracktor's classification);
-* background boxes of person-like sizes overlapping no gt box (of any class) by `negative_iou`.
+* background boxes of person-like sizes overlapping no gt box (of any class) by `negative_iou`;
+* with `detector_per_box` > 0, the sequence's own detections (det/det.txt) of the sampled frames,
+  labelled like the jittered boxes by their best gt overlap: the boxes a birth rule scores
+  (Regress_and_Classify{D_t}), whose false positives random background boxes do not resemble.
 Pairs in between (a proposal overlapping its person by 0.3-0.5) are neither, and train no score.
 Everything is drawn from a generator seeded by (seed, sequence name): same seed, same pairs.
 
@@ -28,7 +31,7 @@ import numpy as np
 
 from mifkit.errors import MifkitError
 from mifkit.geometry import iou_matrix, pair_iou
-from mifkit.io.mot import read_gt, read_seqinfo
+from mifkit.io.mot import DetectionTable, read_detections, read_gt, read_seqinfo
 from mifkit.refine.head import RefineHeadConfig, crop_context, encode
 from mifkit.reid.data import read_mot_gt
 
@@ -49,6 +52,7 @@ class JitterConfig:
     positive_iou: float = 0.5
     negative_iou: float = 0.3
     min_height: float = 20.0  # gt boxes lower than this are not sampled
+    detector_per_box: float = 0.0  # detections of a frame drawn per gt box sampled there (0: off)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -131,6 +135,11 @@ class Pairs:
     regress: np.ndarray  # (N,) bool: train the box deltas on this pair
     sequence: np.ndarray  # (N,) int16 index into `names`
     names: list[str] = field(default_factory=list)
+    detector: np.ndarray | None = None  # (N,) bool: the proposal is one of the detector's boxes (None: none is)
+
+    def __post_init__(self) -> None:
+        if self.detector is None:
+            self.detector = np.zeros(len(self.label), dtype=bool)
 
     def __len__(self) -> int:
         return len(self.label)
@@ -148,7 +157,8 @@ class Pairs:
             names.extend(p.names)
         cat = np.concatenate
         return cls(cat([p.crops for p in parts]), cat([p.proposals for p in parts]), cat([p.gt for p in parts]),
-                   cat([p.label for p in parts]), cat([p.regress for p in parts]), cat(seq).astype(np.int16), names)
+                   cat([p.label for p in parts]), cat([p.regress for p in parts]), cat(seq).astype(np.int16), names,
+                   cat([p.detector for p in parts]))
 
 
 def footage(name: str) -> str:
@@ -192,7 +202,9 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
     if seq.image_dir is None:
         raise MifkitError(f"sequence '{seq.name}' has no images (refine training crops them)", file=seq_dir)
     people, every = _gt_rows(seq_dir)
+    det = _detector_boxes(seq_dir, cfg)
     rng = np.random.default_rng([seed, zlib.crc32(seq.name.encode())])
+    det_rng = np.random.default_rng([seed, zlib.crc32(seq.name.encode()), 1])  # the other pairs stay as without
     frames = np.unique(people[:, 0]).astype(np.int64)
     frames = frames[(frames - 1) % frame_stride == 0]
     frames = np.array([f for f in frames if (seq.image_dir / f"{f:06d}{seq.image_ext}").is_file()], dtype=np.int64)
@@ -200,7 +212,7 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
     idx = sel.nonzero()[0]
     if len(idx) > max_boxes:
         idx = np.sort(rng.choice(idx, max_boxes, replace=False))
-    out_props, out_gt, out_label, out_reg, out_crops = [], [], [], [], []
+    out_props, out_gt, out_label, out_reg, out_crops, out_det = [], [], [], [], [], []
     for f in np.unique(people[idx, 0]).astype(np.int64).tolist():
         rows = idx[people[idx, 0] == f]
         path = seq.image_dir / f"{f:06d}{seq.image_ext}"
@@ -219,17 +231,65 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
         label[~visible] = NEGATIVE
         regress = visible & (iou >= cfg.negative_iou)
         bg = _background(gt, every[every[:, 0] == f, 1:], image.shape, cfg, rng)
+        n_jit = len(props)
         props = np.concatenate([props, bg])
-        out_props.append(props)
         out_gt.append(np.concatenate([pgt, bg]))
         out_label.append(np.concatenate([label, np.full(len(bg), NEGATIVE, dtype=np.int8)]))
         out_reg.append(np.concatenate([regress, np.zeros(len(bg), dtype=bool)]))
+        if det is not None:
+            want = int(round(len(rows) * cfg.detector_per_box))
+            d_props, d_gt, d_label, d_reg = _label_detections(
+                det.boxes[det.frames == f], want, people[people[:, 0] == f], every[every[:, 0] == f, 1:], cfg, det_rng)
+            props = np.concatenate([props, d_props])
+            out_gt[-1], out_label[-1] = np.concatenate([out_gt[-1], d_gt]), np.concatenate([out_label[-1], d_label])
+            out_reg[-1] = np.concatenate([out_reg[-1], d_reg])
+        out_det.append(np.arange(len(props)) >= n_jit + len(bg))
+        out_props.append(props)
         out_crops.append(crop_context(image, props, head))
     if not out_props:
         raise MifkitError(f"sequence '{seq.name}': no gt person with an image to train on", file=seq_dir)
     n = sum(len(p) for p in out_props)
     return Pairs(np.concatenate(out_crops), np.concatenate(out_props), np.concatenate(out_gt),
-                 np.concatenate(out_label), np.concatenate(out_reg), np.zeros(n, dtype=np.int16), [seq.name])
+                 np.concatenate(out_label), np.concatenate(out_reg), np.zeros(n, dtype=np.int16), [seq.name],
+                 np.concatenate(out_det))
+
+
+def _detector_boxes(seq_dir: Path, cfg: JitterConfig) -> DetectionTable | None:
+    """The sequence's det/det.txt boxes at least min_height tall; None when detector pairs are off."""
+    if cfg.detector_per_box <= 0:
+        return None
+    path = seq_dir / "det" / "det.txt"
+    if not path.is_file():
+        raise MifkitError("detector pairs (--detector-per-box) need the sequence's detections: file not found",
+                          file=path)
+    det = read_detections(path)
+    return det.select(det.boxes[:, 3] - det.boxes[:, 1] >= cfg.min_height)
+
+
+def _label_detections(boxes: np.ndarray, want: int, people: np.ndarray, every: np.ndarray, cfg: JitterConfig,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Up to `want` of a frame's detections drawn without replacement, labelled by their best gt person:
+    a person if visible and overlapped by positive_iou (regressed onto it), not one if that person is
+    occluded or if no gt box of any class overlaps by negative_iou, neither in between."""
+    k = min(want, len(boxes))
+    if k == 0:
+        return np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0, dtype=np.int8), np.zeros(0, dtype=bool)
+    props = boxes[np.sort(rng.choice(len(boxes), k, replace=False))]
+    label = np.full(k, IGNORE, dtype=np.int8)
+    target = props.copy()
+    regress = np.zeros(k, dtype=bool)
+    if len(people):
+        iou = iou_matrix(props, people[:, 1:5])
+        best = iou.argmax(axis=1)
+        best_iou = iou[np.arange(k), best]
+        visible = ~(people[best, 5] < cfg.occluded_vis)
+        label[visible & (best_iou >= cfg.positive_iou)] = POSITIVE
+        label[~visible & (best_iou >= cfg.positive_iou)] = NEGATIVE
+        regress = visible & (best_iou >= cfg.negative_iou)
+        target[regress] = people[best[regress], 1:5]
+    clear = (iou_matrix(props, every).max(axis=1) < cfg.negative_iou) if len(every) else np.ones(k, dtype=bool)
+    label[clear] = NEGATIVE
+    return props, target, label, regress
 
 
 def _background(gt: np.ndarray, every: np.ndarray, shape: tuple, cfg: JitterConfig,

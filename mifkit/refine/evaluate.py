@@ -7,12 +7,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from mifkit.errors import MifkitError
 from mifkit.geometry import pair_iou
 from mifkit.io.atomic import atomic_write_text
 from mifkit.refine.data import NEGATIVE, POSITIVE, JitterConfig, Pairs, footage
@@ -60,31 +63,46 @@ def predict(model, pairs: Pairs, *, device: str = "cpu", batch_size: int = 256) 
 
 
 def evaluate_pairs(model, pairs: Pairs, *, device: str = "cpu") -> dict[str, dict]:
-    """Per sequence: pairs, mean IoU of the regressed proposals with gt before / after, ROC AUC."""
+    """Per sequence: pairs, mean IoU of the regressed proposals with gt before / after, ROC AUC, on the
+    jittered and background proposals; the same under "detector" for the detector's own boxes, if any."""
     boxes, scores = predict(model, pairs, device=device)
-    out = {}
-    for k, name in enumerate(pairs.names):
-        sel = pairs.sequence == k
+    assert pairs.detector is not None
+
+    def figures(sel: np.ndarray) -> dict:
         reg = sel & pairs.regress
         before = pair_iou(pairs.proposals[reg], pairs.gt[reg])
         after = pair_iou(boxes[reg], pairs.gt[reg])
-        out[name] = {"pairs": int(sel.sum()), "regressed": int(reg.sum()),
-                     "iou_before": round(float(before.mean()), 4) if len(before) else None,
-                     "iou_after": round(float(after.mean()), 4) if len(after) else None,
-                     "improved": round(float((after > before).mean()), 4) if len(before) else None,
-                     "auc": round(roc_auc(scores[sel], pairs.label[sel]), 4),
-                     "positives": int((pairs.label[sel] == POSITIVE).sum()),
-                     "negatives": int((pairs.label[sel] == NEGATIVE).sum())}
+        return {"pairs": int(sel.sum()), "regressed": int(reg.sum()),
+                "iou_before": round(float(before.mean()), 4) if len(before) else None,
+                "iou_after": round(float(after.mean()), 4) if len(after) else None,
+                "improved": round(float((after > before).mean()), 4) if len(before) else None,
+                "auc": round(roc_auc(scores[sel], pairs.label[sel]), 4),
+                "positives": int((pairs.label[sel] == POSITIVE).sum()),
+                "negatives": int((pairs.label[sel] == NEGATIVE).sum())}
+
+    out = {}
+    for k, name in enumerate(pairs.names):
+        sel = pairs.sequence == k
+        out[name] = figures(sel & ~pairs.detector)
+        if (sel & pairs.detector).any():
+            out[name]["detector"] = figures(sel & pairs.detector)
     return out
 
 
 def format_table(results: dict[str, dict], trained_on: set[str] | None = None) -> str:
-    lines = [f"{'sequence':<18} {'pairs':>6} {'IoU before':>10} {'IoU after':>9} {'AUC':>6}  held out"]
+    fmt = lambda v: "-" if v is None or v != v else f"{v:.3f}"  # noqa: E731
+    det = any("detector" in r for r in results.values())
+    head = f"{'sequence':<18} {'pairs':>6} {'IoU before':>10} {'IoU after':>9} {'AUC':>6}"
+    if det:
+        head += f" {'det pairs':>9} {'det IoU':>13} {'det AUC':>7}"
+    lines = [head + "  held out"]
     for name, r in results.items():
         held = "no (trained on)" if trained_on is not None and footage(name) in trained_on else "yes"
-        fmt = lambda v: "-" if v is None or v != v else f"{v:.3f}"  # noqa: E731
-        lines.append(f"{name:<18} {r['pairs']:>6} {fmt(r['iou_before']):>10} {fmt(r['iou_after']):>9} "
-                     f"{fmt(r['auc']):>6}  {held}")
+        line = f"{name:<18} {r['pairs']:>6} {fmt(r['iou_before']):>10} {fmt(r['iou_after']):>9} {fmt(r['auc']):>6}"
+        if det:
+            d = r.get("detector", {"pairs": 0, "iou_before": None, "iou_after": None, "auc": None})
+            line += f" {d['pairs']:>9} {fmt(d['iou_before']) + ' > ' + fmt(d['iou_after']):>13} {fmt(d['auc']):>7}"
+        lines.append(f"{line}  {held}")
     return "\n".join(lines)
 
 
@@ -95,6 +113,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sequences", default=None, help="comma-separated sequence names to evaluate (default: all)")
     p.add_argument("--max-boxes", type=int, default=600, help="gt people sampled per sequence")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation proposals")
+    p.add_argument("--detector-per-box", type=float, default=None, help="also score the sequences' own "
+                   "detections, this many per sampled gt box (default: as the checkpoint was trained)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
@@ -112,6 +132,10 @@ def run(args) -> int:
     head_cfg = model.config
     jit = JitterConfig(**ckpt.get("train_args", {}).get("jitter", {})) if ckpt.get("train_args", {}).get(
         "jitter") else JitterConfig()
+    if args.detector_per_box is not None:
+        if not (args.detector_per_box >= 0 and math.isfinite(args.detector_per_box)):
+            raise MifkitError(f"--detector-per-box: expected a number >= 0, got {args.detector_per_box}")
+        jit = replace(jit, detector_per_box=args.detector_per_box)
     pairs = load_pairs(seq_dirs, head_cfg, jit, seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
     results = evaluate_pairs(model, pairs, device=args.device)
     trained = {footage(n) for n in ckpt.get("data", {}).get("train_sequences", [])}

@@ -7,9 +7,9 @@ says otherwise. `onnx`: a user's own two-stage detector exported to ONNX with a 
 
 The policy parameters (`min_person_score`, `birth_iou`, `update_unmatched`, `max_lost`, the trust
 rule `trust_score` and `min_refine_iou`, the end rule `kill_frames`, `box_weight`, and the birth
-rule `vouch_score`, `vouch_max_iou` and `veto_score`, and `max_carry` and `carry_max_iou`) are read by
-the tracker, not the stage: what to do with a low score or a refined box is the frame loop's
-business (mifkit/tracker.py, docs/paper.md).
+rule `vouch_score`, `vouch_max_iou`, `vouch_max_cover` and `veto_score`, `max_carry` and
+`carry_max_iou`, and `regress_detections`) are read by the tracker, not the stage: what to do
+with a low score or a refined box is the frame loop's business (mifkit/tracker.py, docs/paper.md).
 """
 
 from __future__ import annotations
@@ -72,6 +72,9 @@ class RefinePolicyParams:
     carry_max_iou: float = param(1.0, "... and not while its refined box overlaps a detection matched to another "
                                       "track by more than this IoU (its person is probably hidden behind that one, "
                                       "or the box slid onto it); 1: no such test", ge=0.0, le=1.0)
+    regress_detections: bool = param(False, "Regress_and_Classify{D_t}: every detection is replaced by the "
+                                            "stage's refined box before association, as Tracktor treats public "
+                                            "detections (false: the detector's boxes as given)")
     vouch_score: float | None = param(None, "Regress_and_Classify{D_t}: an unmatched detection the stage scores at "
                                             "least this starts a track whatever its detector score (it counts as a "
                                             "score-1 detection for the lifecycle's birth rule); null: the detector's "
@@ -80,6 +83,9 @@ class RefinePolicyParams:
                                       "higher-scored detection of the frame by more than this IoU: the "
                                       "detector's weak second box on a person is not a new person; 1: no such "
                                       "test", ge=0.0, le=1.0)
+    vouch_max_cover: float = param(1.0, "... or has more than this share of its area inside one of those boxes: "
+                                        "a part of a person (legs, a bag, a cup in a hand) is not a new person; "
+                                        "1: no such test", ge=0.0, le=1.0)
     veto_score: float = param(0.0, "an unmatched detection the stage scores below this starts no track (Tracktor's "
                                    "births from the classifier's score, sigma_detection 0.5); 0: no veto",
                               ge=0.0, le=1.0)
