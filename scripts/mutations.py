@@ -123,6 +123,8 @@ MUTATIONS = [
              "label[visible & (best_iou > cfg.positive_iou)] = POSITIVE", (REFINE_TESTS,)),
     Mutation("refine data: detections on occluded people not negatives", "mifkit/refine/data.py",
              "        label[~visible & (best_iou >= cfg.positive_iou)] = NEGATIVE\n", "", (REFINE_TESTS,)),
+    Mutation("refine data: parts of people kept when they overlap a gt box by 0.3", "mifkit/refine/data.py",
+             "keep = _clear(cand, every, cfg)", "keep = np.ones(k, dtype=bool)", (REFINE_TESTS,)),
 ]
 
 

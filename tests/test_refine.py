@@ -69,7 +69,7 @@ def test_jitter_pairs_label_visible_people_and_background():
     assert np.std(dx) == pytest.approx(0.10 * 50, rel=0.1)
 
 
-def test_detector_pairs_are_labelled_by_their_gt_overlap_and_leave_the_other_pairs_alone(tmp_path):
+def test_detector_pairs_and_part_negatives_are_labelled_by_their_gt_overlap(tmp_path):
     """--detector-per-box: the sequence's own detections become pairs, a person at IoU 0.5 with a visible
     gt person (regressed onto it), not one below 0.3 with every gt box or on an occluded person."""
     import cv2
@@ -113,6 +113,20 @@ def test_detector_pairs_are_labelled_by_their_gt_overlap_and_leave_the_other_pai
     (seq / "det" / "det.txt").unlink()
     with pytest.raises(MifkitError, match="det.txt"):
         sequence_pairs(seq, RefineHeadConfig(), cfg, seed=0, max_boxes=10)
+    # --part-negatives: boxes inside a person's box overlapping every gt box by < 0.3, not a person; the
+    # other pairs stay those drawn without them
+    from mifkit.geometry import cover_matrix, iou_matrix
+
+    cfg = JitterConfig(part_per_box=4.0, background_per_box=0.0, min_height=10.0)
+    with_parts = sequence_pairs(seq, RefineHeadConfig(), cfg, seed=0, max_boxes=10)
+    known = {tuple(r) for r in plain.proposals.tolist()}
+    new = np.array([tuple(r) not in known for r in with_parts.proposals.tolist()])
+    assert len(with_parts) - new.sum() == len(plain) and 4 <= new.sum() <= 8  # up to 4 per gt box
+    assert (with_parts.label[new] == NEGATIVE).all() and not with_parts.regress[new].any()
+    people = np.array([[100.0, 100.0, 140.0, 200.0], [250.0, 100.0, 290.0, 200.0]])
+    parts = with_parts.proposals[new]
+    assert (cover_matrix(parts, people).max(axis=1) > 1 - 1e-9).all()
+    assert (iou_matrix(parts, people).max(axis=1) < 0.3).all()
 
 
 def _sharpness(crops: np.ndarray) -> np.ndarray:
@@ -226,6 +240,8 @@ def test_augment_flags_reach_training_and_the_checkpoint(cli, tmp_path):
     assert dck["train_args"]["jitter"]["detector_per_box"] == 0.5 and not torch.equal(plain.out.weight, det.out.weight)
     code, out, err = cli(*base, "--out", tmp_path / "bad", "--detector-per-box", "nan")
     assert code == 2 and "--detector-per-box" in err and len(err.strip().splitlines()) == 1
+    code, out, err = cli(*base, "--out", tmp_path / "bad", "--part-negatives", "-1")
+    assert code == 2 and "--part-negatives" in err and len(err.strip().splitlines()) == 1
 
 
 def test_fit_shrink_is_least_squares_clipped_to_zero_one():

@@ -8,6 +8,9 @@ A pair is a proposal box, the crop around it and what the head should say about 
 * heavily occluded people (gt visibility below `occluded_vis`): not a person, since a track whose
   person is hidden should stop (Tracktor's classification);
 * background boxes of person-like sizes overlapping no gt box (of any class) by `negative_iou`;
+* with `part_per_box` > 0, parts of people: boxes inside a gt person's box (legs, a torso, a bag's
+  height) overlapping every gt box by less than `negative_iou`, not a person: a detector's box on
+  a part is not a new person, and random background boxes rarely land on one;
 * with `detector_per_box` > 0, the sequence's own detections (det/det.txt) of the sampled frames,
   labelled like the jittered boxes by their best gt overlap: the boxes a birth rule scores
   (Regress_and_Classify{D_t}), whose false positives random background boxes do not resemble.
@@ -53,6 +56,7 @@ class JitterConfig:
     negative_iou: float = 0.3
     min_height: float = 20.0  # gt boxes lower than this are not sampled
     detector_per_box: float = 0.0  # detections of a frame drawn per gt box sampled there (0: off)
+    part_per_box: float = 0.0  # part-of-a-person negatives drawn per gt box sampled (0: off)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -205,6 +209,7 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
     det = _detector_boxes(seq_dir, cfg)
     rng = np.random.default_rng([seed, zlib.crc32(seq.name.encode())])
     det_rng = np.random.default_rng([seed, zlib.crc32(seq.name.encode()), 1])  # the other pairs stay as without
+    part_rng = np.random.default_rng([seed, zlib.crc32(seq.name.encode()), 2])
     frames = np.unique(people[:, 0]).astype(np.int64)
     frames = frames[(frames - 1) % frame_stride == 0]
     frames = np.array([f for f in frames if (seq.image_dir / f"{f:06d}{seq.image_ext}").is_file()], dtype=np.int64)
@@ -244,6 +249,13 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
             out_gt[-1], out_label[-1] = np.concatenate([out_gt[-1], d_gt]), np.concatenate([out_label[-1], d_label])
             out_reg[-1] = np.concatenate([out_reg[-1], d_reg])
         out_det.append(np.arange(len(props)) >= n_jit + len(bg))
+        if cfg.part_per_box > 0:
+            parts = _parts(gt, every[every[:, 0] == f, 1:], cfg, part_rng)
+            props = np.concatenate([props, parts])
+            out_gt[-1] = np.concatenate([out_gt[-1], parts])
+            out_label[-1] = np.concatenate([out_label[-1], np.full(len(parts), NEGATIVE, dtype=np.int8)])
+            out_reg[-1] = np.concatenate([out_reg[-1], np.zeros(len(parts), dtype=bool)])
+            out_det[-1] = np.concatenate([out_det[-1], np.zeros(len(parts), dtype=bool)])
         out_props.append(props)
         out_crops.append(crop_context(image, props, head))
     if not out_props:
@@ -252,6 +264,24 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
     return Pairs(np.concatenate(out_crops), np.concatenate(out_props), np.concatenate(out_gt),
                  np.concatenate(out_label), np.concatenate(out_reg), np.zeros(n, dtype=np.int16), [seq.name],
                  np.concatenate(out_det))
+
+
+def _parts(gt: np.ndarray, every: np.ndarray, cfg: JitterConfig, rng: np.random.Generator,
+           tries: int = 4) -> np.ndarray:
+    """Boxes inside the people's boxes `gt` (20-50 % of the height, 40-100 % of the width, anywhere
+    inside) that overlap no gt box by negative_iou; up to round(part_per_box * len(gt))."""
+    want = int(round(len(gt) * cfg.part_per_box))
+    if want == 0 or len(gt) == 0:
+        return np.zeros((0, 4))
+    k = want * tries
+    src = gt[rng.integers(len(gt), size=k)]
+    w, h = src[:, 2] - src[:, 0], src[:, 3] - src[:, 1]
+    pw, ph = w * rng.uniform(0.4, 1.0, k), h * rng.uniform(0.2, 0.5, k)
+    x1 = src[:, 0] + (w - pw) * rng.random(k)
+    y1 = src[:, 1] + (h - ph) * rng.random(k)
+    cand = np.stack([x1, y1, x1 + pw, y1 + ph], axis=1)
+    keep = _clear(cand, every, cfg)  # a part as large as its person is the person
+    return cand[keep][:want]
 
 
 def _detector_boxes(seq_dir: Path, cfg: JitterConfig) -> DetectionTable | None:
@@ -287,8 +317,7 @@ def _label_detections(boxes: np.ndarray, want: int, people: np.ndarray, every: n
         label[~visible & (best_iou >= cfg.positive_iou)] = NEGATIVE
         regress = visible & (best_iou >= cfg.negative_iou)
         target[regress] = people[best[regress], 1:5]
-    clear = (iou_matrix(props, every).max(axis=1) < cfg.negative_iou) if len(every) else np.ones(k, dtype=bool)
-    label[clear] = NEGATIVE
+    label[_clear(props, every, cfg)] = NEGATIVE
     return props, target, label, regress
 
 
@@ -305,5 +334,11 @@ def _background(gt: np.ndarray, every: np.ndarray, shape: tuple, cfg: JitterConf
     w, h = (src[:, 2] - src[:, 0]) * s, (src[:, 3] - src[:, 1]) * s
     cx, cy = rng.uniform(0, width, k), rng.uniform(0, height, k)
     cand = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
-    ok = (iou_matrix(cand, every).max(axis=1) < cfg.negative_iou) if len(every) else np.ones(k, dtype=bool)
-    return cand[ok][:want]
+    return cand[_clear(cand, every, cfg)][:want]
+
+
+def _clear(boxes: np.ndarray, every: np.ndarray, cfg: JitterConfig) -> np.ndarray:
+    """Which boxes overlap no gt box of the frame (any class) by negative_iou: negatives."""
+    if len(every) == 0:
+        return np.ones(len(boxes), dtype=bool)
+    return iou_matrix(boxes, every).max(axis=1) < cfg.negative_iou

@@ -113,6 +113,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sequences", default=None, help="comma-separated sequence names to evaluate (default: all)")
     p.add_argument("--max-boxes", type=int, default=600, help="gt people sampled per sequence")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation proposals")
+    p.add_argument("--part-negatives", type=float, default=None, help="parts of people as negatives, this many "
+                   "per sampled gt box (default: as the checkpoint was trained; 0 compares heads trained with "
+                   "and without them on the same pairs)")
     p.add_argument("--detector-per-box", type=float, default=None, help="also score the sequences' own "
                    "detections, this many per sampled gt box (default: as the checkpoint was trained)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
@@ -132,10 +135,12 @@ def run(args) -> int:
     head_cfg = model.config
     jit = JitterConfig(**ckpt.get("train_args", {}).get("jitter", {})) if ckpt.get("train_args", {}).get(
         "jitter") else JitterConfig()
-    if args.detector_per_box is not None:
-        if not (args.detector_per_box >= 0 and math.isfinite(args.detector_per_box)):
-            raise MifkitError(f"--detector-per-box: expected a number >= 0, got {args.detector_per_box}")
-        jit = replace(jit, detector_per_box=args.detector_per_box)
+    for flag, key in (("detector_per_box", "detector_per_box"), ("part_negatives", "part_per_box")):
+        value = getattr(args, flag)
+        if value is not None:
+            if not (value >= 0 and math.isfinite(value)):
+                raise MifkitError(f"--{flag.replace('_', '-')}: expected a number >= 0, got {value}")
+            jit = replace(jit, **{key: value})
     pairs = load_pairs(seq_dirs, head_cfg, jit, seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
     results = evaluate_pairs(model, pairs, device=args.device)
     trained = {footage(n) for n in ckpt.get("data", {}).get("train_sequences", [])}

@@ -180,6 +180,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--detector-per-box", type=float, default=0.0, help="also train on the sequences' own "
                    "detections (det/det.txt), this many per sampled gt box, labelled by their gt overlap "
                    "(default 0: off)")
+    p.add_argument("--part-negatives", type=float, default=0.0, help="also train on parts of people (boxes "
+                   "inside a gt person's, overlapping every gt box by < 0.3) as not a person, this many per "
+                   "sampled gt box (default 0: off)")
     p.add_argument("--calibrate", action="store_true", help="shrink each head's box deltas toward zero by "
                    "factors fitted on footage it was not trained on (needs 2+ folds; an inner head per fold)")
     p.add_argument("--device", default="cpu", help="cpu, or cuda when a GPU is lent")
@@ -195,8 +198,10 @@ def run(args) -> int:
     for flag in ("photometric", "blur", "lowres"):
         if not (0.0 <= getattr(args, flag) <= 1.0):
             raise MifkitError(f"--{flag}: expected a share between 0 and 1, got {getattr(args, flag)}")
-    if not (args.detector_per_box >= 0 and math.isfinite(args.detector_per_box)):
-        raise MifkitError(f"--detector-per-box: expected a number >= 0, got {args.detector_per_box}")
+    for flag in ("detector_per_box", "part_negatives"):
+        value = getattr(args, flag)
+        if not (value >= 0 and math.isfinite(value)):
+            raise MifkitError(f"--{flag.replace('_', '-')}: expected a number >= 0, got {value}")
     check_device(args.device)
     torch.set_num_threads(args.threads)
     seq_dirs = select_sequences(args.data, args.sequences)
@@ -205,7 +210,8 @@ def run(args) -> int:
     if args.calibrate and len(folds) < 2:
         raise MifkitError("--calibrate: needs --folds with at least two folds (a fold head is calibrated "
                           "on the next fold)")
-    head_cfg, jit = RefineHeadConfig(), JitterConfig(detector_per_box=args.detector_per_box)
+    head_cfg, jit = RefineHeadConfig(), JitterConfig(detector_per_box=args.detector_per_box,
+                                                  part_per_box=args.part_negatives)
     aug = AugmentConfig(photometric=args.photometric, blur=args.blur, lowres=args.lowres)
     train_args = {"steps": args.steps, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
                   "max_boxes": args.max_boxes, "frame_stride": args.frame_stride, "jitter": jit.as_dict(),
