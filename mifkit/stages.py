@@ -268,9 +268,9 @@ class RefineStage(Stage[P]):
     Params carry the RefinePolicy fields (`min_person_score`, `birth_iou`, `update_unmatched`,
     `max_lost`, and optionally `trust_score`, `min_refine_iou`, `kill_frames`, `box_weight`,
     `vouch_score`, `vouch_max_iou`, `vouch_max_cover`, `veto_score`, `max_carry`, `carry_max_iou`,
-    `regress_detections`);
-    the tracker reads them through `policy()`. `refine` is called on the tracks' predicted boxes and,
-    with `regress_detections` or a birth rule on, on the frame's detections."""
+    `regress_detections`); the tracker reads them through `policy()`. `refine` is called on the
+    tracks' predicted boxes and, with `regress_detections` or a birth rule on, on the frame's
+    detections."""
 
     kind = "refine"
     needs_images = True

@@ -545,8 +545,9 @@ class Tracker:
         """Regress_and_Classify{D_t} for the birth rule: (the free detections not vetoed, the frame's
         detections with every vouched one's score raised to 1) for `lifecycle.spawn`. `track_boxes`:
         the boxes association saw (predicted or refined): a vouched box overlapping one of them, or a
-        higher-scored detection of the frame, by more than `vouch_max_iou` is a duplicate. `person`: the
-        free detections' scores when the stage gave them already (`regress_detections`)."""
+        higher-scored detection of the frame, by more than `vouch_max_iou` is a duplicate, and one with
+        more than `vouch_max_cover` of its area inside one of them is a part of that person. `person`:
+        the free detections' scores when the stage gave them already (`regress_detections`)."""
         policy = self._refine_policy
         assert policy is not None
         if person is None:
