@@ -235,27 +235,21 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
         label[visible & (iou >= cfg.positive_iou)] = POSITIVE
         label[~visible] = NEGATIVE
         regress = visible & (iou >= cfg.negative_iou)
-        bg = _background(gt, every[every[:, 0] == f, 1:], image.shape, cfg, rng)
-        n_jit = len(props)
-        props = np.concatenate([props, bg])
-        out_gt.append(np.concatenate([pgt, bg]))
-        out_label.append(np.concatenate([label, np.full(len(bg), NEGATIVE, dtype=np.int8)]))
-        out_reg.append(np.concatenate([regress, np.zeros(len(bg), dtype=bool)]))
+        frame_every = every[every[:, 0] == f, 1:]
+        # (proposals, gt, label, regress, from the detector) blocks, in draw order
+        blocks = [(props, pgt, label, regress, False),
+                  _negatives(_background(gt, frame_every, image.shape, cfg, rng))]
         if det is not None:
             want = int(round(len(rows) * cfg.detector_per_box))
-            d_props, d_gt, d_label, d_reg = _label_detections(
-                det.boxes[det.frames == f], want, people[people[:, 0] == f], every[every[:, 0] == f, 1:], cfg, det_rng)
-            props = np.concatenate([props, d_props])
-            out_gt[-1], out_label[-1] = np.concatenate([out_gt[-1], d_gt]), np.concatenate([out_label[-1], d_label])
-            out_reg[-1] = np.concatenate([out_reg[-1], d_reg])
-        out_det.append(np.arange(len(props)) >= n_jit + len(bg))
+            blocks.append((*_label_detections(det.boxes[det.frames == f], want, people[people[:, 0] == f],
+                                              frame_every, cfg, det_rng), True))
         if cfg.part_per_box > 0:
-            parts = _parts(gt, every[every[:, 0] == f, 1:], cfg, part_rng)
-            props = np.concatenate([props, parts])
-            out_gt[-1] = np.concatenate([out_gt[-1], parts])
-            out_label[-1] = np.concatenate([out_label[-1], np.full(len(parts), NEGATIVE, dtype=np.int8)])
-            out_reg[-1] = np.concatenate([out_reg[-1], np.zeros(len(parts), dtype=bool)])
-            out_det[-1] = np.concatenate([out_det[-1], np.zeros(len(parts), dtype=bool)])
+            blocks.append(_negatives(_parts(gt, frame_every, cfg, part_rng)))
+        props = np.concatenate([b[0] for b in blocks])
+        out_gt.append(np.concatenate([b[1] for b in blocks]))
+        out_label.append(np.concatenate([b[2] for b in blocks]))
+        out_reg.append(np.concatenate([b[3] for b in blocks]))
+        out_det.append(np.concatenate([np.full(len(b[0]), b[4]) for b in blocks]))
         out_props.append(props)
         out_crops.append(crop_context(image, props, head))
     if not out_props:
@@ -266,12 +260,17 @@ def sequence_pairs(seq_dir: str | Path, head: RefineHeadConfig, cfg: JitterConfi
                  np.concatenate(out_det))
 
 
+def _negatives(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """A block of not-a-person pairs: each box is its own gt, with no box target."""
+    return boxes, boxes, np.full(len(boxes), NEGATIVE, dtype=np.int8), np.zeros(len(boxes), dtype=bool), False
+
+
 def _parts(gt: np.ndarray, every: np.ndarray, cfg: JitterConfig, rng: np.random.Generator,
            tries: int = 4) -> np.ndarray:
     """Boxes inside the people's boxes `gt` (20-50 % of the height, 40-100 % of the width, anywhere
     inside) that overlap no gt box by negative_iou; up to round(part_per_box * len(gt))."""
     want = int(round(len(gt) * cfg.part_per_box))
-    if want == 0 or len(gt) == 0:
+    if want == 0:
         return np.zeros((0, 4))
     k = want * tries
     src = gt[rng.integers(len(gt), size=k)]

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -15,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mifkit.errors import MifkitError
 from mifkit.geometry import pair_iou
 from mifkit.io.atomic import atomic_write_text
 from mifkit.refine.data import NEGATIVE, POSITIVE, JitterConfig, Pairs, footage
@@ -125,7 +123,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from mifkit.refine.checkpoint import load_head
-    from mifkit.refine.train import check_device, load_pairs, select_sequences
+    from mifkit.refine.train import check_device, check_rate, load_pairs, select_sequences
 
     torch.set_num_threads(max(1, args.threads))
     check_device(args.device)
@@ -138,8 +136,7 @@ def run(args) -> int:
     for flag, key in (("detector_per_box", "detector_per_box"), ("part_negatives", "part_per_box")):
         value = getattr(args, flag)
         if value is not None:
-            if not (value >= 0 and math.isfinite(value)):
-                raise MifkitError(f"--{flag.replace('_', '-')}: expected a number >= 0, got {value}")
+            check_rate(flag, value)
             jit = replace(jit, **{key: value})
     pairs = load_pairs(seq_dirs, head_cfg, jit, seed=args.seed + EVAL_SEED_OFFSET, max_boxes=args.max_boxes)
     results = evaluate_pairs(model, pairs, device=args.device)

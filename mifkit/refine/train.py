@@ -65,6 +65,12 @@ def apply_shrink(model: RefineHead, shrink: np.ndarray) -> RefineHead:
     return model
 
 
+def check_rate(flag: str, value: float) -> None:
+    """A per-box count of extra pairs (`--detector-per-box`, `--part-negatives`): finite, >= 0."""
+    if not (value >= 0 and math.isfinite(value)):
+        raise MifkitError(f"--{flag.replace('_', '-')}: expected a number >= 0, got {value}")
+
+
 def check_device(device: str) -> None:
     if device != "cpu" and not device.startswith("cuda"):
         raise MifkitError(f"--device: expected cpu or cuda[:N], got {device!r}")
@@ -199,9 +205,7 @@ def run(args) -> int:
         if not (0.0 <= getattr(args, flag) <= 1.0):
             raise MifkitError(f"--{flag}: expected a share between 0 and 1, got {getattr(args, flag)}")
     for flag in ("detector_per_box", "part_negatives"):
-        value = getattr(args, flag)
-        if not (value >= 0 and math.isfinite(value)):
-            raise MifkitError(f"--{flag.replace('_', '-')}: expected a number >= 0, got {value}")
+        check_rate(flag, getattr(args, flag))
     check_device(args.device)
     torch.set_num_threads(args.threads)
     seq_dirs = select_sequences(args.data, args.sequences)
@@ -296,4 +300,4 @@ def run(args) -> int:
 
 
 __all__ = ["add_arguments", "run", "train_head", "fit_shrink", "apply_shrink", "raw_deltas", "load_pairs",
-           "select_sequences", "check_device"]
+           "select_sequences", "check_device", "check_rate"]
